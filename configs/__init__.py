@@ -1,0 +1,1 @@
+"""Shipped stack configurations: the paper's scenarios, HIL bridge stacks, Foxglove layouts."""

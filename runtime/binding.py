@@ -1,0 +1,209 @@
+"""What every executor does around a node: decode inputs, hold the latest before t, call
+``step``, encode and sequence outputs, count rejects and time the loop.
+
+Transport-free, so the in-process, lockstep and real-time executors share one behaviour.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from runtime import keys
+from runtime.codec import Registry, Reject, stamp_ns
+from runtime.node import Node
+
+BURST_S = 1.0
+"""Rejects on one topic within this many seconds of the last report are summarised, not logged."""
+
+log = logging.getLogger("hil.binding")
+
+
+@dataclass
+class RejectCounter:
+    """Dropped messages per (topic, reason), logged once per burst with key and reason."""
+
+    node: str
+    counts: dict[tuple[str, str], int] = field(default_factory=dict)
+    _last_log: dict[str, float] = field(default_factory=dict)
+    _unlogged: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def add(self, topic: str, reject: Reject) -> None:
+        """Count one reject; log it unless this topic was reported less than a burst ago."""
+        key = (topic, reject.reason)
+        self.counts[key] = self.counts.get(key, 0) + 1
+        now = time.monotonic()
+        if now - self._last_log.get(topic, -1e9) >= BURST_S:
+            extra = self._unlogged.pop(topic, 0)
+            more = f" (+{extra} more since the last report)" if extra else ""
+            log.warning(
+                "%s: dropped %s message on %s: %s%s",
+                self.node,
+                reject.reason,
+                topic,
+                reject.detail,
+                more,
+            )
+            self._last_log[topic] = now
+        else:
+            self._unlogged[topic] = self._unlogged.get(topic, 0) + 1
+
+    def detail(self) -> list[dict]:
+        return [{"topic": t, "reason": r, "count": n} for (t, r), n in sorted(self.counts.items())]
+
+
+class InputBuffer:
+    """Messages of one topic in arrival order; gives the latest stamped strictly before t."""
+
+    def __init__(self) -> None:
+        self._queue: deque[tuple[int, dict]] = deque()
+        self.last_seq = -1
+
+    def push(self, message: dict) -> None:
+        self._queue.append((stamp_ns(message), message))
+        self.last_seq = max(self.last_seq, message["seq"])
+
+    def latest_before(self, t_ns: int) -> dict | None:
+        """Latest message with stamp < t_ns; older ones are discarded, newer ones kept."""
+        queue = self._queue
+        while len(queue) > 1 and queue[1][0] < t_ns:
+            queue.popleft()
+        if queue and queue[0][0] < t_ns:
+            return queue[0][1]
+        return None
+
+
+class Binding:
+    """One node under any executor. ``receive`` may be called from transport threads."""
+
+    def __init__(self, node: Node, registry: Registry, epoch_ns: int, clock: str) -> None:
+        self.node = node
+        self.registry = registry
+        self.epoch_ns = epoch_ns
+        self.clock = clock
+        self.period_ns = node.period_ns
+        self.buffers = {topic: InputBuffer() for topic in node.inputs}
+        self.types = {topic: port.type for topic, port in node.inputs.items()}
+        self.out_types = {topic: port.type for topic, port in node.outputs.items()}
+        self.seq = {topic: 0 for topic in node.outputs}
+        self.rejects = RejectCounter(node.name)
+        self.lock = threading.Condition()
+        self.steps = 0
+        self.overruns = 0
+        self.stats_topic = keys.stats(node.name)
+        self._lateness: list[float] = []
+        self._durations: list[float] = []
+        self._window_steps = 0
+        self._next_stats_ns = 0
+
+    def is_due(self, t_rel_ns: int) -> bool:
+        return t_rel_ns % self.period_ns == 0
+
+    def receive(self, topic: str, data: bytes) -> dict | None:
+        """Decode and buffer one input message; a bad one is counted and dropped."""
+        type_name = self.types.get(topic)
+        if type_name is None:
+            return None
+        message = self.registry.decode(type_name, data)
+        with self.lock:
+            if isinstance(message, Reject):
+                self.rejects.add(topic, message)
+                return None
+            self.buffers[topic].push(message)
+            self.lock.notify_all()
+        return message
+
+    def wait_for(self, expect: dict[str, int], timeout: float) -> list[str]:
+        """Block until each input topic has seen seq >= expect[topic]; return the late ones."""
+        deadline = time.monotonic() + timeout
+        with self.lock:
+            while True:
+                late = [
+                    t
+                    for t, s in expect.items()
+                    if t in self.buffers and self.buffers[t].last_seq < s
+                ]
+                remaining = deadline - time.monotonic()
+                if not late or remaining <= 0:
+                    return late
+                self.lock.wait(remaining)
+
+    def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[tuple[str, bytes]]:
+        """Run one step at run time ``t_rel_ns`` and return the encoded outputs to publish."""
+        t_abs = self.epoch_ns + t_rel_ns
+        with self.lock:
+            inputs = {topic: buf.latest_before(t_abs) for topic, buf in self.buffers.items()}
+        started = time.perf_counter()
+        outputs = self.node.step(t_rel_ns / 1e9, inputs)
+        encoded = self._encode(outputs, t_abs)
+        self.steps += 1
+        self._window_steps += 1
+        self._lateness.append(lateness_s)
+        self._durations.append(time.perf_counter() - started)
+        return encoded
+
+    def _encode(self, outputs: dict[str, dict], t_abs: int) -> list[tuple[str, bytes]]:
+        encoded = []
+        for topic, payload in (outputs or {}).items():
+            type_name = self.out_types.get(topic)
+            if type_name is None:
+                raise KeyError(f"{self.node.name}: step returned undeclared output {topic!r}")
+            try:
+                data = self.registry.encode(type_name, payload, t_abs, self.seq[topic])
+            except ValueError as error:
+                self.rejects.add(f"out:{topic}", Reject("nonfinite", str(error)))
+                continue
+            self.seq[topic] += 1
+            encoded.append((topic, data))
+        return encoded
+
+    def last_seqs(self) -> dict[str, int]:
+        """Seq of the last message published per output topic (-1: none yet)."""
+        return {topic: n - 1 for topic, n in self.seq.items()}
+
+    def stats_due(self, t_rel_ns: int, period_ns: int) -> bool:
+        """True (once) when the stats period boundary has been reached."""
+        if t_rel_ns >= self._next_stats_ns:
+            self._next_stats_ns = (t_rel_ns // period_ns + 1) * period_ns
+            return t_rel_ns > 0
+        return False
+
+    def stats(self, t_rel_ns: int, window_s: float) -> tuple[str, bytes]:
+        """Encode this node's statistics for the last window and start a new one."""
+        late = np.asarray(self._lateness or [0.0])
+        dur = np.asarray(self._durations or [0.0])
+        payload = {
+            "node": self.node.name,
+            "clock": self.clock,
+            "steps": self.steps,
+            "rate_hz": self._window_steps / window_s,
+            "period_hz": self.node.rate,
+            "jitter_p50_s": float(np.percentile(late, 50)),
+            "jitter_p99_s": float(np.percentile(late, 99)),
+            "jitter_max_s": float(late.max()),
+            "step_p99_s": float(np.percentile(dur, 99)),
+            "overruns": self.overruns,
+            "rejects": self.rejects.total,
+            "reject_detail": self.rejects.detail()[:256],
+        }
+        self._lateness.clear()
+        self._durations.clear()
+        self._window_steps = 0
+        seq = self.seq.setdefault(self.stats_topic, 0)
+        self.seq[self.stats_topic] = seq + 1
+        return self.stats_topic, self.registry.encode(
+            "hil.NodeStats", payload, self.epoch_ns + t_rel_ns, seq
+        )
+
+
+Deliver = Callable[[str, bytes], None]

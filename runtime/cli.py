@@ -1,0 +1,377 @@
+"""The ``hil`` command: ``sim``, ``up``, ``node``, ``record``, ``topics``, ``echo``.
+
+``main()`` parses; each ``cmd_*`` function does the work and returns the exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from runtime import config as config_mod
+from runtime.config import ConfigError, Stack
+from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, RunResult
+
+DEFAULT_SCENARIOS = ("waypoints_current", "demo")
+"""``hil up`` with no argument runs the first of these that ships in configs/."""
+
+log = logging.getLogger("hil")
+
+
+def shipped_configs() -> dict[str, Path]:
+    """Stack files that ship with auv-hil, by name (file stem)."""
+    root = Path(str(resources.files("configs")))
+    return {p.stem: p for p in sorted(root.glob("*.yaml"))}
+
+
+def find_config(name: str | None) -> Path:
+    """A path, or the name of a shipped config; None means the default scenario."""
+    shipped = shipped_configs()
+    if name is None:
+        for default in DEFAULT_SCENARIOS:
+            if default in shipped:
+                return shipped[default]
+        raise ConfigError("no default scenario ships with this installation")
+    path = Path(name)
+    if path.exists():
+        return path
+    if name in shipped:
+        return shipped[name]
+    raise ConfigError(
+        f"{name}: no such file, and no shipped config of that name (shipped: {', '.join(shipped)})"
+    )
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``--set a.b=value`` pairs, values parsed as YAML scalars."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def load_stack(args: argparse.Namespace) -> Stack:
+    """The stack named by ``args.config`` with ``--seed``, ``--set`` and clock overrides."""
+    overrides = parse_sets(getattr(args, "set", None) or [])
+    if getattr(args, "seed", None) is not None:
+        overrides["seed"] = args.seed
+    if getattr(args, "clock", None):
+        overrides["clock.mode"] = args.clock
+    if getattr(args, "listen", None):
+        overrides["zenoh.listen"] = args.listen.split(",")
+    stack = config_mod.load(find_config(args.config), overrides)
+    for warning in stack.warnings:
+        log.warning("config: %s", warning)
+    return stack
+
+
+def write_resolved(stack: Stack, folder: Path) -> Path:
+    """The resolved stack as a file the node processes load (schema paths made absolute)."""
+    resolved = json.loads(json.dumps(stack.config))
+    resolved["schemas"] = [str(p) for p in stack.schema_dirs()]
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "stack.yaml"
+    path.write_text(json.dumps(resolved, indent=1))
+    return path
+
+
+def record_path(stack: Stack, args: argparse.Namespace) -> Path | None:
+    """Where the run is recorded: ``--record``, else runs/<name>-<timestamp>.mcap, or nowhere."""
+    if getattr(args, "no_record", False) or not stack.config["record"]["enabled"]:
+        return None
+    if getattr(args, "record", None):
+        return Path(args.record)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path(stack.config["record"]["dir"]) / f"{stack.name}-{stamp}.mcap"
+
+
+def report(result: RunResult, stack: Stack, path: Path | None) -> None:
+    """Print how the run ended, and what each node type has to say about the recording."""
+    print(f"{stack.name}: {result.reason} (t = {result.t_end:.2f} s, exit {result.code})")
+    recorder = result.details.get("recorder")
+    if path is not None and path.exists():
+        gaps = recorder.get("seq_gaps", {}) if recorder else {}
+        count = recorder.get("messages") if recorder else result.messages
+        print(f"recorded {count} messages to {path}" + (f"; seq gaps {gaps}" if gaps else ""))
+        for cls in {type(node) for node in stack.nodes.values()}:
+            for line in cls.summarize(stack.config, path):
+                print(line)
+    for name, tail in result.details.get("logs", {}).items():
+        print(f"--- last lines of {name}'s log ---\n{tail}", file=sys.stderr)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from runtime.codec import Registry
+    from runtime.executors import inprocess
+    from runtime.mcap_log import McapLog
+    from runtime.recorder import run_metadata
+
+    stack = load_stack(args)
+    duration = args.duration or stack.config["clock"].get("duration")
+    if duration is None:
+        raise ConfigError("clock.duration: hil sim needs a duration (config or --duration)")
+    path = record_path(stack, args)
+    epoch = (
+        args.epoch_ns
+        if args.epoch_ns is not None
+        else stack.config["clock"].get("epoch_ns", time.time_ns())
+    )
+    recorder = None
+    if path is not None:
+        recorder = McapLog(
+            path,
+            Registry(stack.schema_dirs()),
+            stack.vehicle,
+            stack.config["record"]["chunk_size"],
+            stack.config["record"]["flush_period"],
+        )
+        info = {"mode": "inprocess", "warp": 0, "epoch_ns": epoch}
+        for name, values in run_metadata(stack, info).items():
+            recorder.metadata(name, values)
+
+    def progress(t: float) -> None:
+        if not args.quiet:
+            print(f"\rt = {t:8.1f} / {duration:g} s", end="", file=sys.stderr, flush=True)
+
+    try:
+        result = inprocess.run(stack, duration, recorder, epoch, progress)
+    finally:
+        if recorder is not None:
+            recorder.finish()
+    if not args.quiet:
+        print(file=sys.stderr)
+    report(result, stack, path)
+    return result.code
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    from runtime.orchestrator import Orchestrator, UpOptions
+
+    stack = load_stack(args)
+    duration = args.duration or stack.config["clock"].get("duration")
+    path = None if args.connect else record_path(stack, args)
+    logs = (
+        Path(str(path) + ".logs") if path else Path(tempfile.mkdtemp(prefix=f"hil-{stack.name}-"))
+    )
+    options = UpOptions(
+        clock=stack.config["clock"]["mode"],
+        duration=duration,
+        record=path,
+        only=args.only.split(",") if args.only else None,
+        connect=args.connect.split(",") if args.connect else None,
+        epoch_ns=args.epoch_ns,
+        status_period=args.status_period,
+        log_dir=logs,
+    )
+    orchestrator = Orchestrator(stack, options)
+    stack_file = write_resolved(stack, logs)
+    signal.signal(signal.SIGINT, lambda *_: orchestrator.interrupted.set())
+    signal.signal(signal.SIGTERM, lambda *_: orchestrator.interrupted.set())
+    result = orchestrator.run(stack_file)
+    report(result, stack, path)
+    return result.code
+
+
+def cmd_node(args: argparse.Namespace) -> int:
+    from runtime.process import run_node
+
+    stack = load_stack(args)
+    return run_node(stack, args.name, args.connect.split(",") if args.connect else None)
+
+
+def cmd_record(args: argparse.Namespace) -> int:
+    from runtime.recorder import run_recorder
+
+    stack = load_stack(args)
+    return run_recorder(stack, Path(args.out), args.connect.split(",") if args.connect else None)
+
+
+def _tool_session(args: argparse.Namespace):
+    from runtime import transport
+
+    section = {"listen": ["tcp/127.0.0.1:7447"]}
+    if args.config:
+        section = config_mod.load(find_config(args.config)).config["zenoh"]
+    return transport.client(section, args.connect.split(",") if args.connect else None)
+
+
+def cmd_topics(args: argparse.Namespace) -> int:
+    from runtime import keys
+
+    seen: dict[str, list] = {}
+
+    def on_sample(sample) -> None:
+        key = str(sample.key_expr)
+        entry = seen.setdefault(key, [0, None])
+        entry[0] += 1
+        try:
+            entry[1] = json.loads(sample.payload.to_bytes()).get("stamp")
+        except (ValueError, AttributeError):
+            pass
+
+    with _tool_session(args) as session:
+        sub = session.declare_subscriber(keys.all_vehicles(), on_sample)
+        time.sleep(args.duration)
+        del sub
+    if not seen:
+        print(f"no data under {keys.all_vehicles()} within {args.duration:g} s", file=sys.stderr)
+        return 1
+    print(f"{'key':<40} {'rate [Hz]':>10}  last stamp")
+    for key in sorted(seen):
+        count, stamp = seen[key]
+        last = f"{stamp['sec']}.{stamp['nsec']:09d}" if isinstance(stamp, dict) else "-"
+        print(f"{key:<40} {count / args.duration:>10.2f}  {last}")
+    return 0
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    import queue
+
+    from runtime import keys
+
+    key = args.key if args.key.startswith(keys.ROOT + "/") else keys.data(args.vehicle, args.key)
+    samples: queue.SimpleQueue = queue.SimpleQueue()
+    with _tool_session(args) as session:
+        sub = session.declare_subscriber(
+            key, lambda s: samples.put((str(s.key_expr), s.payload.to_bytes()))
+        )
+        shown = 0
+        deadline = time.monotonic() + args.timeout if args.timeout else None
+        try:
+            while args.count is None or shown < args.count:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    break
+                try:
+                    got, data = samples.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                try:
+                    body = json.dumps(json.loads(data), indent=2)
+                except ValueError:
+                    body = repr(data[:200])
+                print(f"--- {got}\n{body}", flush=True)
+                shown += 1
+        except KeyboardInterrupt:
+            pass
+        del sub
+    return 0 if shown else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
+    parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def stack_args(p: argparse.ArgumentParser, optional: bool = True) -> None:
+        if optional:
+            p.add_argument(
+                "config",
+                nargs="?",
+                help=f"stack YAML or shipped config name (default: {DEFAULT_SCENARIOS[0]})",
+            )
+        p.add_argument("--seed", type=int, help="override the stack seed")
+        p.add_argument(
+            "--set",
+            action="append",
+            metavar="KEY=VALUE",
+            help="override a config key, e.g. nodes.controller.rate=25",
+        )
+
+    def run_args(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--duration", type=float, help="run time limit [s]")
+        p.add_argument(
+            "--record", metavar="PATH", help="MCAP output (default runs/<name>-<time>.mcap)"
+        )
+        p.add_argument("--no-record", action="store_true", help="do not record")
+        p.add_argument("--epoch-ns", type=int, help="time of t = 0 in the log [ns] (default: now)")
+
+    p = sub.add_parser("sim", help="run every node in this process (deterministic, no Zenoh)")
+    stack_args(p)
+    run_args(p)
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("up", help="run the stack as one process per node over Zenoh")
+    stack_args(p)
+    run_args(p)
+    p.add_argument("--clock", help="lockstep | realtime | warp=N (default: the config's)")
+    p.add_argument("--only", metavar="NAMES", help="start only these nodes (comma separated)")
+    p.add_argument(
+        "--connect",
+        metavar="ENDPOINTS",
+        help="join another machine's run instead of owning router and clock",
+    )
+    p.add_argument("--listen", metavar="ENDPOINTS", help="router endpoints (default zenoh.listen)")
+    p.add_argument("--status-period", type=float, default=1.0, help="status refresh [s]")
+    p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("node", help="run one node of a stack by hand")
+    p.add_argument("name", help="node name in the stack")
+    p.add_argument("--config", required=True, help="stack YAML or shipped config name")
+    stack_args(p, optional=False)
+    p.add_argument(
+        "--connect", metavar="ENDPOINTS", help="router endpoints (default: the config's)"
+    )
+    p.set_defaults(func=cmd_node)
+
+    p = sub.add_parser("record", help="record a running stack to MCAP")
+    p.add_argument("config", help="stack YAML or shipped config name")
+    p.add_argument("--out", required=True, help="MCAP output path")
+    p.add_argument(
+        "--connect", metavar="ENDPOINTS", help="router endpoints (default: the config's)"
+    )
+    p.set_defaults(func=cmd_record)
+
+    for name, helptext in (
+        ("topics", "list live keys with rate and last stamp"),
+        ("echo", "print messages of a key as JSON"),
+    ):
+        p = sub.add_parser(name, help=helptext)
+        if name == "echo":
+            p.add_argument("key", help="a topic (e.g. nav/state) or a full key expression")
+            p.add_argument("--vehicle", default="sirene", help="vehicle id for a bare topic")
+            p.add_argument("--count", type=int, help="stop after N messages")
+            p.add_argument("--timeout", type=float, help="stop after S seconds")
+        else:
+            p.add_argument("--duration", type=float, default=2.0, help="listen this long [s]")
+        p.add_argument("--config", help="take endpoints from this stack")
+        p.add_argument(
+            "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
+        )
+        p.set_defaults(func=cmd_topics if name == "topics" else cmd_echo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse the command line and run the subcommand; config errors exit 2 with the key path."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level.upper(),
+        stream=sys.stderr,
+        format="%(asctime)s %(name)s %(levelname)s: %(message)s",
+    )
+    try:
+        return args.func(args)
+    except ConfigError as error:
+        print(f"hil: config error: {error}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,167 @@
+"""Message types, JSON encoding and validating decoding.
+
+Every message is a JSON object whose type is named by its schema file ``schemas/<type>.json``.
+The runtime adds ``stamp`` {sec, nsec} and a per-publisher ``seq`` to what a node returns.
+Decoding never raises on bad input: it returns a Reject that says why, so the caller can drop,
+count and log it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from runtime.schema import Check, Invalid, SchemaError, compile_schema
+
+MAX_PAYLOAD = 256 * 1024
+"""Largest payload accepted on the wire [bytes]; larger ones are rejected as ``oversize``."""
+
+NS = 1_000_000_000
+
+
+def builtin_schema_dir() -> Path:
+    """The folder of the schemas shipped with auv-hil."""
+    import schemas
+
+    return Path(schemas.__file__).parent
+
+
+def stamp_of(t_ns: int) -> dict[str, int]:
+    """The ``stamp`` object for a time in integer nanoseconds."""
+    return {"sec": t_ns // NS, "nsec": t_ns % NS}
+
+
+def stamp_ns(message: dict) -> int:
+    """Integer nanoseconds of a decoded message's ``stamp``."""
+    stamp = message["stamp"]
+    return stamp["sec"] * NS + stamp["nsec"]
+
+
+@dataclass(frozen=True)
+class Reject:
+    """Why a payload was dropped: ``reason`` is one of malformed, oversize, schema, nonfinite,
+    range, unknown-type; ``detail`` names the offending path."""
+
+    reason: str
+    detail: str
+
+
+@dataclass(frozen=True)
+class MessageType:
+    """A named message type: its JSON Schema text and compiled check."""
+
+    name: str
+    schema: dict
+    schema_text: bytes
+    check: Check
+
+
+def _reject_constant(text: str) -> float:
+    raise ValueError(f"non-finite literal {text}")
+
+
+_decoder = json.JSONDecoder(parse_constant=_reject_constant)
+
+
+def _plain(value: Any) -> Any:
+    """json.dumps hook: numpy scalars and arrays become plain numbers and lists."""
+    tolist = getattr(value, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    raise TypeError(f"cannot encode {type(value).__name__}")
+
+
+class Registry:
+    """All message types known to a run, loaded from schema folders."""
+
+    def __init__(self, folders: Iterable[Path] = ()) -> None:
+        self.types: dict[str, MessageType] = {}
+        for folder in [builtin_schema_dir(), *folders]:
+            self.load_folder(Path(folder))
+
+    def load_folder(self, folder: Path) -> None:
+        """Load every ``*.json`` in ``folder``; the file stem is the type name."""
+        if not folder.is_dir():
+            raise FileNotFoundError(f"schema folder {folder} does not exist")
+        for path in sorted(folder.glob("*.json")):
+            text = path.read_bytes()
+            schema = json.loads(text)
+            self.add(path.stem, schema, text)
+
+    def add(self, name: str, schema: dict, text: bytes | None = None) -> MessageType:
+        """Register a type; schemas must carry ``stamp`` and ``seq`` properties."""
+        try:
+            check = compile_schema(schema, name)
+        except SchemaError as error:
+            raise SchemaError(f"schema {name}: {error}") from None
+        props = schema.get("properties", {})
+        if "stamp" not in props or "seq" not in props:
+            raise SchemaError(f"schema {name}: every message type needs 'stamp' and 'seq'")
+        kind = MessageType(name, schema, text or json.dumps(schema).encode(), check)
+        self.types[name] = kind
+        return kind
+
+    def get(self, name: str) -> MessageType:
+        """The type called ``name``; KeyError names the known ones."""
+        try:
+            return self.types[name]
+        except KeyError:
+            raise KeyError(f"unknown message type {name!r} (known: {sorted(self.types)})") from None
+
+    def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
+        """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first; NaN/inf raise ValueError."""
+        message = {"stamp": stamp_of(t_ns), "seq": seq}
+        message.update(payload)
+        return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
+
+    def decode(self, type_name: str, data: bytes) -> dict | Reject:
+        """The validated message, or a Reject saying why not."""
+        if len(data) > MAX_PAYLOAD:
+            return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
+        kind = self.types.get(type_name)
+        if kind is None:
+            return Reject("unknown-type", type_name)
+        try:
+            value = _decoder.decode(data.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError) as error:
+            text = str(error)
+            reason = "nonfinite" if "non-finite" in text else "malformed"
+            return Reject(reason, text[:80])
+        try:
+            kind.check(value, "")
+        except Invalid as error:
+            return Reject(error.reason, str(error))
+        except RecursionError:
+            return Reject("malformed", "nesting too deep")
+        return value
+
+
+_HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
+
+
+def peek_header(data: bytes) -> tuple[int, int] | None:
+    """(stamp [ns], seq) of an encoded message without decoding it all, or None if absent.
+
+    Fast path for the recorder: the encoder always writes ``stamp`` and ``seq`` first; other
+    spellings fall back to a full parse.
+    """
+    match = _HEADER.match(data)
+    if match:
+        return int(match.group(1)) * NS + int(match.group(2)), int(match.group(3))
+    try:
+        value = _decoder.decode(data.decode("utf-8"))
+        stamp = value["stamp"]
+        seq = value["seq"]
+        if not (
+            isinstance(seq, int)
+            and isinstance(stamp["sec"], int)
+            and isinstance(stamp["nsec"], int)
+        ):
+            return None
+        return stamp["sec"] * NS + stamp["nsec"], seq
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError, RecursionError):
+        return None

@@ -1,0 +1,332 @@
+"""Stack files: load the YAML, check every key with its path, and resolve the node graph.
+
+A bad config fails here, before any process starts, with an error such as
+``nodes.sensors.position.rate: expected > 0, got -1``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import reduce
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from runtime import keys
+from runtime.node import Node, NodeSpec, Port, period_ns, resolve_type
+from runtime.schema import Invalid, apply_defaults, compile_schema
+
+_WARP = re.compile(r"^warp=([0-9]*\.?[0-9]+)$")
+
+RUNTIME_SCHEMA: dict = {
+    "type": "object",
+    "properties": {
+        "name": {"type": "string", "maxLength": 80},
+        "seed": {"type": "integer", "minimum": 0, "default": 0},
+        "description": {"type": "string"},
+        "clock": {
+            "type": "object",
+            "default": {},
+            "properties": {
+                "mode": {"type": "string", "default": "lockstep"},
+                "duration": {"type": "number", "exclusiveMinimum": 0},
+                "epoch_ns": {"type": "integer", "minimum": 0},
+                "start_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 30.0},
+                "step_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 10.0},
+                "stats_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
+            },
+        },
+        "vehicle": {
+            "type": "object",
+            "default": {},
+            "properties": {"id": {"type": "string", "default": "sirene"}},
+        },
+        "zenoh": {
+            "type": "object",
+            "default": {},
+            "properties": {
+                "listen": {
+                    "type": "array",
+                    "items": {"type": "string"},
+                    "default": ["tcp/127.0.0.1:7447"],
+                },
+                "connect": {"type": "array", "items": {"type": "string"}, "default": []},
+                "multicast_scouting": {"type": "boolean", "default": False},
+                "lease_ms": {"type": "integer", "minimum": 100, "default": 1000},
+                "config": {"type": "object", "additionalProperties": True, "default": {}},
+            },
+        },
+        "record": {
+            "type": "object",
+            "default": {},
+            "properties": {
+                "enabled": {"type": "boolean", "default": True},
+                "dir": {"type": "string", "default": "runs"},
+                "chunk_size": {"type": "integer", "minimum": 1024, "default": 262144},
+                "flush_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
+            },
+        },
+        "schemas": {"type": "array", "items": {"type": "string"}, "default": []},
+        "nodes": {"type": "object", "additionalProperties": True},
+    },
+    "required": ["name", "nodes"],
+}
+
+_NODE_COMMON = {
+    "type": {"type": "string"},
+    "rate": {"type": "number", "exclusiveMinimum": 0},
+    "enabled": {"type": "boolean", "default": True},
+}
+
+
+RESERVED_NAMES = frozenset({"recorder"})
+
+
+class ConfigError(ValueError):
+    """A stack file is not valid; the message starts with the path of the offending key."""
+
+
+def closed(schema: dict) -> dict:
+    """A copy of ``schema`` in which every object with properties rejects unknown keys."""
+    out = copy.deepcopy(schema)
+
+    def walk(node: dict) -> None:
+        if node.get("type") == "object" and "properties" in node:
+            node.setdefault("additionalProperties", False)
+            for sub in node["properties"].values():
+                walk(sub)
+        if node.get("type") == "array" and isinstance(node.get("items"), dict):
+            walk(node["items"])
+
+    walk(out)
+    return out
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """A YAML loader that refuses duplicate keys instead of keeping the last one."""
+
+
+def _mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode) -> dict:
+    seen: dict = {}
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            line = key_node.start_mark.line + 1
+            raise ConfigError(f"line {line}: duplicate key {key!r}")
+        seen[key] = loader.construct_object(value_node, deep=True)
+    return seen
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+
+
+def parse_clock(mode: str) -> tuple[str, float]:
+    """``lockstep`` | ``realtime`` | ``warp=N`` -> (mode, warp factor)."""
+    if mode in ("lockstep", "inprocess"):
+        return mode, 0.0
+    if mode == "realtime":
+        return "realtime", 1.0
+    match = _WARP.match(mode)
+    if match and float(match.group(1)) > 0:
+        return "realtime", float(match.group(1))
+    raise ConfigError(f"clock.mode: expected lockstep, realtime or warp=N (N > 0), got {mode!r}")
+
+
+@dataclass
+class Stack:
+    """A validated stack: the resolved config (defaults filled in) and its node graph."""
+
+    config: dict
+    source: Path | None
+    classes: dict[str, type[Node]]
+    nodes: dict[str, Node] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.config["name"]
+
+    @property
+    def vehicle(self) -> str:
+        return self.config["vehicle"]["id"]
+
+    @property
+    def seed(self) -> int:
+        return self.config["seed"]
+
+    def schema_dirs(self) -> list[Path]:
+        """Extra schema folders, relative to the stack file."""
+        base = self.source.parent if self.source else Path.cwd()
+        return [(base / p).resolve() for p in self.config["schemas"]]
+
+    def spec(self, name: str) -> NodeSpec:
+        """The NodeSpec of node ``name``."""
+        return NodeSpec(name, self.config["nodes"][name], self.config, self.seed)
+
+    def build(self, name: str) -> Node:
+        """A fresh instance of node ``name`` (for an executor: never shared between runs)."""
+        return self.classes[name](self.spec(name))
+
+    def topics(self) -> dict[str, Port]:
+        """Every output port of the stack by topic."""
+        return {topic: port for node in self.nodes.values() for topic, port in node.outputs.items()}
+
+    def publisher_of(self) -> dict[str, str]:
+        """Topic -> name of the node that publishes it."""
+        return {topic: node.name for node in self.nodes.values() for topic in node.outputs}
+
+    def base_period_ns(self) -> int:
+        """The lockstep tick: the greatest common divisor of every node's period [ns]."""
+        return reduce(math.gcd, (node.period_ns for node in self.nodes.values()))
+
+    def graph(self) -> dict:
+        """The node graph as plain data, for metadata and for other processes."""
+        return {
+            name: {
+                "type": self.config["nodes"][name].get("type", name),
+                "rate": node.rate,
+                "inputs": {t: p.type for t, p in node.inputs.items()},
+                "outputs": {t: {"type": p.type, "rate": p.rate} for t, p in node.outputs.items()},
+            }
+            for name, node in self.nodes.items()
+        }
+
+
+def load(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Stack:
+    """Load and check the stack file at ``path`` (optionally with dotted-key overrides)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ConfigError(f"{path}: {error.strerror}") from None
+    try:
+        raw = yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML: {error}") from None
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
+    return from_dict(raw, path, overrides)
+
+
+def set_dotted(config: dict, dotted: str, value: Any) -> None:
+    """Set ``a.b.c`` in a nested dict, creating objects on the way."""
+    *parents, last = dotted.split(".")
+    node = config
+    for part in parents:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"{dotted}: {part} is not an object")
+    node[last] = value
+
+
+def from_dict(
+    raw: Any, source: Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> Stack:
+    """Check a stack given as data, build every node once to read its declarations."""
+    if not isinstance(raw, dict):
+        raise ConfigError("<root>: a stack file must be a mapping")
+    raw = copy.deepcopy(raw)
+    for dotted, value in (overrides or {}).items():
+        set_dotted(raw, dotted, value)
+    if not isinstance(raw.get("nodes"), dict) or not raw["nodes"]:
+        raise ConfigError("nodes: expected a mapping of at least one node")
+    classes: dict[str, type[Node]] = {}
+    for name, section in raw["nodes"].items():
+        where = f"nodes.{name}"
+        try:
+            keys.check_name("node name", name)
+        except ValueError as error:
+            raise ConfigError(f"{where}: {error}") from None
+        if name in RESERVED_NAMES:
+            raise ConfigError(f"{where}: the name {name!r} is reserved by the runtime")
+        if section is None:
+            section = raw["nodes"][name] = {}
+        if not isinstance(section, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {section!r}")
+        type_name = section.get("type", name)
+        if not isinstance(type_name, str):
+            raise ConfigError(f"{where}.type: expected a string, got {type_name!r}")
+        try:
+            classes[name] = resolve_type(type_name)
+        except (LookupError, ImportError) as error:
+            raise ConfigError(f"{where}.type: {error}") from None
+    schema = closed(_stack_schema(classes))
+    try:
+        config = apply_defaults(schema, raw)
+        compile_schema(schema, "stack")(config, "")
+    except Invalid as error:
+        raise ConfigError(str(error)) from None
+    config["nodes"] = {n: s for n, s in config["nodes"].items() if s.get("enabled", True)}
+    parse_clock(config["clock"]["mode"])
+    classes = {name: cls for name, cls in classes.items() if name in config["nodes"]}
+    keys.check_name("vehicle.id", config["vehicle"]["id"])
+    stack = Stack(config, source.resolve() if source else None, classes)
+    _resolve_graph(stack)
+    return stack
+
+
+def _stack_schema(classes: Mapping[str, type[Node]]) -> dict:
+    schema = copy.deepcopy(RUNTIME_SCHEMA)
+    props = schema["properties"]
+    node_props: dict = {}
+    for name, cls in classes.items():
+        params = copy.deepcopy(cls.PARAMS)
+        params.setdefault("type", "object")
+        params.setdefault("properties", {})
+        for key, sub in _NODE_COMMON.items():
+            params["properties"].setdefault(key, sub)
+        node_props[name] = params
+        for section, fragment in cls.STACK_SCHEMA.items():
+            target = props.setdefault(section, {"type": "object", "default": {}, "properties": {}})
+            target.setdefault("properties", {}).update(
+                copy.deepcopy(fragment.get("properties", {}))
+            )
+            target.setdefault("required", [])
+            target["required"] += [
+                r for r in fragment.get("required", []) if r not in target["required"]
+            ]
+    props["nodes"] = {"type": "object", "properties": node_props}
+    return schema
+
+
+def _resolve_graph(stack: Stack) -> None:
+    for name in stack.config["nodes"]:
+        try:
+            node = stack.build(name)
+        except (ValueError, KeyError, TypeError) as error:
+            raise ConfigError(f"nodes.{name}: {error}") from None
+        if not node.rate:
+            raise ConfigError(f"nodes.{name}.rate: the node declares no rate")
+        stack.nodes[name] = node
+    publishers: dict[str, str] = {}
+    for name, node in stack.nodes.items():
+        for topic, port in node.outputs.items():
+            if topic in publishers:
+                raise ConfigError(
+                    f"nodes.{name}: topic {topic!r} is already published by {publishers[topic]}"
+                )
+            publishers[topic] = name
+            if port.rate is not None:
+                try:
+                    period_ns(port.rate, f"nodes.{name}: output {topic} rate")
+                except ValueError as error:
+                    raise ConfigError(str(error)) from None
+    ports = stack.topics()
+    for name, node in stack.nodes.items():
+        for topic, port in node.inputs.items():
+            if topic not in ports:
+                stack.warnings.append(
+                    f"nodes.{name}: input {topic!r} has no publisher in the stack"
+                )
+            elif ports[topic].type != port.type:
+                raise ConfigError(
+                    f"nodes.{name}: input {topic!r} expects {port.type}, "
+                    f"but {publishers[topic]} publishes {ports[topic].type}"
+                )
+    for cls in {type(node) for node in stack.nodes.values()}:
+        stack.warnings.extend(cls.check_stack(stack.config))

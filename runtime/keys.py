@@ -1,0 +1,96 @@
+"""The one place that builds and parses Zenoh key expressions.
+
+Data lives at ``hil/<vehicle>/<topic>``. Runtime plumbing lives under verbatim ``@`` chunks
+(``hil/<vehicle>/@clock/...``, ``hil/<vehicle>/@node/<name>``), which Zenoh's ``**`` never
+matches, so a recorder of ``hil/<vehicle>/**`` sees data and node statistics, not the clock.
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "hil"
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def check_name(kind: str, name: str) -> str:
+    """Return ``name`` if it is a legal single key chunk, else raise ValueError."""
+    if not isinstance(name, str) or not _CHUNK.match(name):
+        raise ValueError(f"{kind} {name!r}: use letters, digits, '_', '-' or '.'")
+    return name
+
+
+def check_topic(topic: str) -> str:
+    """Return ``topic`` if it is one or more legal chunks joined by '/', else raise ValueError."""
+    if not isinstance(topic, str) or not topic:
+        raise ValueError(f"topic {topic!r}: must be a non-empty string")
+    for chunk in topic.split("/"):
+        check_name("topic chunk", chunk)
+    return topic
+
+
+def data(vehicle: str, topic: str) -> str:
+    """Key of a data topic."""
+    return f"{ROOT}/{vehicle}/{topic}"
+
+
+def all_data(vehicle: str) -> str:
+    """Key expression matching every data topic of one vehicle."""
+    return f"{ROOT}/{vehicle}/**"
+
+
+def all_vehicles() -> str:
+    """Key expression matching every data topic of every vehicle."""
+    return f"{ROOT}/**"
+
+
+def topic_of(vehicle: str, key: str) -> str | None:
+    """The topic of a data key of ``vehicle``, or None when the key is not one."""
+    prefix = f"{ROOT}/{vehicle}/"
+    if not key.startswith(prefix):
+        return None
+    topic = key[len(prefix) :]
+    return None if topic.startswith("@") else topic
+
+
+def split(key: str) -> tuple[str, str] | None:
+    """(vehicle, topic) of any data key, or None."""
+    parts = key.split("/", 2)
+    if len(parts) < 3 or parts[0] != ROOT or parts[2].startswith("@"):
+        return None
+    return parts[1], parts[2]
+
+
+def stats(name: str) -> str:
+    """Data topic on which node ``name`` publishes its timing and reject counters."""
+    return f"stats/{name}"
+
+
+def node_token(vehicle: str, name: str) -> str:
+    """Liveliness token a running node holds."""
+    return f"{ROOT}/{vehicle}/@node/{name}"
+
+
+def node_tokens(vehicle: str) -> str:
+    """Key expression matching every node's liveliness token."""
+    return f"{ROOT}/{vehicle}/@node/*"
+
+
+def node_of_token(key: str) -> str:
+    """Node name of a liveliness token key."""
+    return key.rsplit("/", 1)[-1]
+
+
+def clock(vehicle: str, what: str) -> str:
+    """Clock plumbing: ``tick``, ``info`` (queryable), ``stop``."""
+    return f"{ROOT}/{vehicle}/@clock/{what}"
+
+
+def ack(vehicle: str, name: str) -> str:
+    """Lockstep acknowledgement of node ``name``."""
+    return f"{ROOT}/{vehicle}/@clock/ack/{name}"
+
+
+def acks(vehicle: str) -> str:
+    """Key expression matching every lockstep acknowledgement."""
+    return f"{ROOT}/{vehicle}/@clock/ack/*"

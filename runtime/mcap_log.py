@@ -1,0 +1,133 @@
+"""Writing runs to MCAP: one channel per topic, json + jsonschema, schema name = message type.
+
+Chunks are zstd-compressed and closed at ``chunk_size`` bytes or every ``flush_period`` seconds
+of wall time, whichever comes first, so a crash loses at most the last second: every finished
+chunk, with its message index, is already on disk and readable.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from runtime.codec import Registry
+
+PROFILE = ""
+
+
+class McapLog:
+    """An open MCAP file for one run. Not thread-safe: one writer thread owns it."""
+
+    def __init__(
+        self,
+        path: Path,
+        registry: Registry,
+        vehicle: str,
+        chunk_size: int = 262144,
+        flush_period: float = 1.0,
+    ) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.registry = registry
+        self.vehicle = vehicle
+        self._file = open(self.path, "wb")  # noqa: SIM115  (closed in finish)
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library="auv-hil")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self.flush_period = flush_period
+        self._last_flush = time.monotonic()
+        self.count = 0
+        self.seq_gaps: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}
+        self.first_seq: dict[str, int] = {}
+        self.finished = False
+
+    def _channel(self, topic: str, type_name: str | None) -> int:
+        channel = self._channels.get(topic)
+        if channel is not None:
+            return channel
+        schema_id = 0
+        if type_name is not None and type_name in self.registry.types:
+            schema_id = self._schemas.get(type_name, 0)
+            if not schema_id:
+                kind = self.registry.types[type_name]
+                schema_id = self._writer.register_schema(type_name, "jsonschema", kind.schema_text)
+                self._schemas[type_name] = schema_id
+        channel = self._writer.register_channel(
+            topic=topic,
+            message_encoding="json",
+            schema_id=schema_id,
+            metadata={"key": f"hil/{self.vehicle}/{topic}", "type": type_name or ""},
+        )
+        self._channels[topic] = channel
+        return channel
+
+    def write(
+        self,
+        topic: str,
+        type_name: str | None,
+        data: bytes,
+        log_time: int,
+        publish_time: int,
+        seq: int,
+    ) -> None:
+        """Append one message; track seq gaps per publisher (one publisher per topic)."""
+        channel = self._channel(topic, type_name)
+        self._writer.add_message(
+            channel,
+            log_time=log_time,
+            data=data,
+            publish_time=publish_time,
+            sequence=seq & 0xFFFFFFFF,
+        )
+        self.count += 1
+        last = self._last_seq.get(topic)
+        if last is None:
+            self.first_seq[topic] = seq
+        elif seq > last + 1:
+            self.seq_gaps[topic] = self.seq_gaps.get(topic, 0) + (seq - last - 1)
+        self._last_seq[topic] = seq if last is None else max(seq, last)
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        """Close the current chunk if the flush period has passed."""
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_period:
+            self._writer.flush()
+            self._last_flush = now
+
+    def metadata(self, name: str, values: dict[str, Any]) -> None:
+        """Write a metadata record; non-string values are stored as JSON text."""
+        self._writer.add_metadata(
+            name,
+            {
+                k: v if isinstance(v, str) else json.dumps(v, sort_keys=True)
+                for k, v in values.items()
+            },
+        )
+
+    def last_seqs(self) -> dict[str, int]:
+        return dict(self._last_seq)
+
+    def finish(self, extra: dict[str, Any] | None = None) -> None:
+        """Write the gap counts and the summary, and close the file."""
+        if self.finished:
+            return
+        self.metadata(
+            "recording",
+            {
+                "messages": self.count,
+                "seq_gaps": self.seq_gaps,
+                "first_seq": self.first_seq,
+                "last_seq": self._last_seq,
+                **(extra or {}),
+            },
+        )
+        self._writer.finish()
+        self._file.close()
+        self.finished = True

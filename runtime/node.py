@@ -1,0 +1,143 @@
+"""The node API: declared ports, a rate, parameters, and ``step(t, inputs) -> outputs``.
+
+A node never reads wall time or global random state: the executor passes ``t`` in, and random
+streams come from ``self.rng(name)``, seeded from the stack seed, the node name and the stream
+name. The same class runs unchanged in-process, in lockstep and in real time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import Any, ClassVar
+
+import numpy as np
+
+from runtime import keys
+
+NODE_GROUP = "auv_hil.nodes"
+NS = 1_000_000_000
+
+
+def period_ns(rate_hz: float, where: str = "rate") -> int:
+    """The period of ``rate_hz`` in integer nanoseconds; rates must give an exact period."""
+    if not isinstance(rate_hz, int | float) or isinstance(rate_hz, bool) or not rate_hz > 0:
+        raise ValueError(f"{where}: expected a positive number, got {rate_hz!r}")
+    exact = NS / rate_hz
+    period = round(exact)
+    if abs(exact - period) > 1e-6 * exact:
+        raise ValueError(f"{where}: {rate_hz} Hz has no whole-nanosecond period")
+    return period
+
+
+@dataclass(frozen=True)
+class Port:
+    """A declared input or output: topic, message type and (outputs) nominal rate [Hz]."""
+
+    topic: str
+    type: str
+    rate: float | None = None
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """What a node is built from: its name, its config section, the whole stack and the seed."""
+
+    name: str
+    params: Mapping[str, Any]
+    stack: Mapping[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+    @property
+    def vehicle(self) -> str:
+        """The vehicle id that namespaces this node's keys."""
+        return self.stack.get("vehicle", {}).get("id", "sirene")
+
+
+class Node:
+    """Base class of every node: declare ports and a rate in ``__init__``, compute in ``step``.
+
+    ``PARAMS`` is a JSON-Schema object for the node's config section (checked at load, with
+    defaults applied); ``STACK_SCHEMA`` lets a node claim top-level stack sections it reads.
+    """
+
+    PARAMS: ClassVar[dict] = {"type": "object", "properties": {}}
+    STACK_SCHEMA: ClassVar[dict[str, dict]] = {}
+
+    def __init__(self, spec: NodeSpec) -> None:
+        self.spec = spec
+        self.name = keys.check_name("node name", spec.name)
+        self.params = spec.params
+        self.inputs: dict[str, Port] = {}
+        self.outputs: dict[str, Port] = {}
+        self.rate: float = float(spec.params.get("rate", 0) or 0)
+        self.stop_request: tuple[bool, str] | None = None
+
+    def declare_input(self, topic: str, type_name: str) -> None:
+        """Declare that ``step`` reads the latest message of ``topic`` (stamped before t)."""
+        self.inputs[keys.check_topic(topic)] = Port(topic, type_name)
+
+    def declare_output(self, topic: str, type_name: str, rate: float | None = None) -> None:
+        """Declare that ``step`` may return a payload for ``topic`` (nominal ``rate`` in Hz)."""
+        self.outputs[keys.check_topic(topic)] = Port(topic, type_name, rate)
+
+    def declare_rate(self, rate_hz: float) -> None:
+        """Set the step rate [Hz]; it must be a whole number of nanoseconds per period."""
+        period_ns(rate_hz, f"nodes.{self.name}.rate")
+        self.rate = float(rate_hz)
+
+    @property
+    def period_ns(self) -> int:
+        """Step period [ns]."""
+        return period_ns(self.rate, f"nodes.{self.name}.rate")
+
+    def rng(self, stream: str) -> np.random.Generator:
+        """An independent generator for ``stream``, fixed by the stack seed and node name."""
+        words = [zlib.crc32(self.name.encode()), zlib.crc32(stream.encode())]
+        return np.random.default_rng(np.random.SeedSequence([self.spec.seed, *words]))
+
+    def request_stop(self, ok: bool, reason: str) -> None:
+        """Ask the executor to end the run after this step (e.g. mission complete or aborted)."""
+        self.stop_request = (ok, reason)
+
+    @staticmethod
+    def due(t: float, rate_hz: float) -> bool:
+        """True when time ``t`` [s] falls on a tick of ``rate_hz`` (for multi-rate outputs)."""
+        return round(t * NS) % period_ns(rate_hz) == 0
+
+    def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
+        """Compute outputs at time ``t`` [s] from the latest inputs; override in each node."""
+        raise NotImplementedError
+
+    @classmethod
+    def check_stack(cls, stack: Mapping[str, Any]) -> list[str]:
+        """Warnings about the whole stack that this node type knows to look for (e.g. gains)."""
+        return []
+
+    @classmethod
+    def summarize(cls, stack: Mapping[str, Any], mcap_path: Any) -> list[str]:
+        """Lines for the end-of-run report, read from the run's MCAP file (default: none)."""
+        return []
+
+    def close(self) -> None:
+        """Release what the node holds (hardware links, files); called once at shutdown."""
+
+
+def resolve_type(type_name: str) -> type[Node]:
+    """The Node class for ``type_name``: a registered name, or ``package.module:Class``."""
+    if ":" in type_name:
+        module_name, _, class_name = type_name.partition(":")
+        module = importlib.import_module(module_name)
+        cls = getattr(module, class_name, None)
+    else:
+        found = [ep for ep in entry_points(group=NODE_GROUP) if ep.name == type_name]
+        if not found:
+            known = sorted(ep.name for ep in entry_points(group=NODE_GROUP))
+            raise LookupError(f"unknown node type {type_name!r} (registered: {known})")
+        cls = found[0].load()
+    if not (isinstance(cls, type) and issubclass(cls, Node)):
+        raise LookupError(f"{type_name!r} is not a Node class")
+    return cls

@@ -1,0 +1,217 @@
+"""The recorder process: every message under ``hil/<vehicle>/**`` into one MCAP file.
+
+A Zenoh callback only appends (key, bytes, receive time) to an unbounded queue, so the
+transport never waits on disk; a writer thread drains it into the MCAP file. Publishers use
+BLOCK congestion control, so nothing is dropped on the way. At the end the orchestrator sends
+the last seq of every topic; the recorder drains until it has them, then writes the seq-gap
+counts into the file's metadata and the summary.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import queue
+import signal
+import socket
+import sys
+import threading
+import time
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from runtime import keys, transport
+from runtime.codec import Registry, peek_header
+from runtime.config import Stack
+from runtime.mcap_log import McapLog
+from runtime.process import query_info
+
+log = logging.getLogger("hil.recorder")
+
+RECORDER = "recorder"
+"""Name of the recorder's liveliness token and acknowledgements; no node may take it."""
+
+
+def versions() -> dict[str, str]:
+    """Versions of the packages that shape a run."""
+    out = {"python": platform.python_version()}
+    for name in ("auv-hil", "eclipse-zenoh", "numpy", "mcap", "pyyaml"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "unknown"
+    return out
+
+
+def run_metadata(stack: Stack, info: dict) -> dict[str, dict[str, Any]]:
+    """The metadata records every run file carries: config, seed, clock, graph, versions, host."""
+    return {
+        "run": {
+            "name": stack.name,
+            "seed": str(stack.seed),
+            "vehicle": stack.vehicle,
+            "source": str(stack.source or ""),
+            "clock_mode": info["mode"],
+            "warp": str(info.get("warp", 0)),
+            "epoch_ns": str(info["epoch_ns"]),
+            "time_domain": "epoch_ns + run time (lockstep: epoch = wall time at start)",
+            "argv": " ".join(sys.argv),
+        },
+        "config": {"yaml": json.dumps(stack.config, sort_keys=True)},
+        "graph": {"json": json.dumps(stack.graph(), sort_keys=True)},
+        "versions": versions(),
+        "host": {"hostname": socket.gethostname(), "platform": platform.platform()},
+    }
+
+
+def topic_types(stack: Stack) -> dict[str, str]:
+    """Message type of every topic the stack publishes, stats topics included."""
+    types = {topic: port.type for topic, port in stack.topics().items()}
+    types.update({keys.stats(name): "hil.NodeStats" for name in stack.nodes})
+    return types
+
+
+class Recorder:
+    """Subscribes to a vehicle's data and writes it to ``path`` until finished."""
+
+    def __init__(self, stack: Stack, path: Path, session: zenoh.Session, info: dict) -> None:
+        self.stack = stack
+        self.vehicle = stack.vehicle
+        self.info = info
+        record = stack.config["record"]
+        self.log = McapLog(
+            path,
+            Registry(stack.schema_dirs()),
+            self.vehicle,
+            record["chunk_size"],
+            record["flush_period"],
+        )
+        self.types = topic_types(stack)
+        self.queue: queue.SimpleQueue = queue.SimpleQueue()
+        self.unparsed = 0
+        self.t_tick = 0
+        self.lockstep = info["mode"] == "lockstep"
+        self.warp = float(info.get("warp") or 1.0)
+        self.epoch = int(info["epoch_ns"])
+        self.finish_request: dict | None = None
+        self.done = threading.Event()
+        self._writer = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
+        self._writer.start()
+        self._subs = [
+            session.declare_subscriber(keys.all_data(self.vehicle), self._on_data),
+            session.declare_subscriber(keys.clock(self.vehicle, "tick"), self._on_tick),
+            session.declare_subscriber(keys.clock(self.vehicle, "finish"), self._on_finish),
+        ]
+        self._ack = transport.reliable_publisher(session, keys.ack(self.vehicle, RECORDER))
+        self._token = session.liveliness().declare_token(keys.node_token(self.vehicle, RECORDER))
+
+    def now(self) -> int:
+        """Receive time in the run's clock domain [ns]."""
+        if self.lockstep:
+            return self.epoch + self.t_tick
+        return self.epoch + int((time.time_ns() - self.epoch) * self.warp)
+
+    def _on_data(self, sample: zenoh.Sample) -> None:
+        self.queue.put((str(sample.key_expr), sample.payload.to_bytes(), self.now()))
+
+    def start(self, info: dict) -> None:
+        """The clock is known: set the time domain and write the run metadata first."""
+        self.info = info
+        self.epoch = int(info["epoch_ns"])
+        self.queue.put(("@meta", json.dumps(info).encode(), 0))
+
+    def _on_tick(self, sample: zenoh.Sample) -> None:
+        self.t_tick = json.loads(sample.payload.to_bytes())["t"]
+
+    def _on_finish(self, sample: zenoh.Sample) -> None:
+        self.queue.put(("@finish", sample.payload.to_bytes(), 0))
+
+    def _drain(self) -> None:
+        prefix = len(keys.ROOT) + len(self.vehicle) + 2
+        log_ = self.log
+        types = self.types
+        expect: dict[str, int] | None = None
+        deadline = 0.0
+        while True:
+            try:
+                key, data, t_recv = self.queue.get(timeout=0.2)
+            except queue.Empty:
+                log_.maybe_flush()
+                if expect is not None and (self._caught_up(expect) or time.monotonic() > deadline):
+                    break
+                continue
+            if key == "@meta":
+                for name, values in run_metadata(self.stack, json.loads(data)).items():
+                    log_.metadata(name, values)
+                continue
+            if key == "@finish":
+                request = json.loads(data)
+                expect = request.get("expect", {})
+                deadline = time.monotonic() + float(request.get("timeout", 10.0))
+                if self._caught_up(expect):
+                    break
+                continue
+            topic = key[prefix:]
+            header = peek_header(data)
+            if header is None:
+                self.unparsed += 1
+                log_.write(topic, None, data, t_recv, t_recv, 0)
+            else:
+                log_.write(topic, types.get(topic), data, t_recv, header[0], header[1])
+            if expect is not None and self._caught_up(expect):
+                break
+        self._close(expect or {})
+
+    def _caught_up(self, expect: dict[str, int]) -> bool:
+        have = self.log.last_seqs()
+        return all(have.get(topic, -1) >= seq for topic, seq in expect.items() if seq >= 0)
+
+    def _close(self, expect: dict[str, int]) -> None:
+        have = self.log.last_seqs()
+        missing = {t: s - have.get(t, -1) for t, s in expect.items() if have.get(t, -1) < s}
+        self.log.finish({"unparsed": self.unparsed, "missing_at_end": missing})
+        self._ack.put(
+            json.dumps(
+                {
+                    "final": True,
+                    "messages": self.log.count,
+                    "seq_gaps": self.log.seq_gaps,
+                    "missing_at_end": missing,
+                    "path": str(self.log.path),
+                }
+            )
+        )
+        self.done.set()
+
+
+def run_recorder(stack: Stack, path: Path, connect: list[str] | None = None) -> int:
+    """Entry point of ``hil record``: record until the orchestrator finishes the run."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with transport.client(stack.config["zenoh"], connect) as session:
+        info = query_info(
+            session,
+            stack.vehicle,
+            until_started=False,
+            timeout=stack.config["clock"]["start_timeout"],
+        )
+        recorder = Recorder(stack, path, session, info)
+        if info["mode"] != "lockstep":
+            info = query_info(
+                session,
+                stack.vehicle,
+                until_started=True,
+                timeout=stack.config["clock"]["start_timeout"],
+            )
+        recorder.start(info)
+
+        def on_term(signum: int, frame: Any) -> None:
+            recorder.queue.put(("@finish", json.dumps({"expect": {}, "timeout": 0}).encode(), 0))
+
+        signal.signal(signal.SIGTERM, on_term)
+        recorder.done.wait()
+        time.sleep(0.05)
+    return 0
