@@ -28,7 +28,7 @@ from nodes.math import control as ctl  # noqa: E402
 from nodes.math import thrusters as thr  # noqa: E402
 from nodes.math.model import SireneParams, rk4_step  # noqa: E402
 from nodes.math.noise import make_noise  # noqa: E402
-from nodes.math.observer import CurrentObserver, ObserverGains  # noqa: E402
+from nodes.math.observer import CurrentObserver, CurrentSmoother, ObserverGains  # noqa: E402
 from nodes.math.switching import Switching  # noqa: E402
 
 TICK_HZ = 200
@@ -137,6 +137,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
     tparams = thr.ThrusterParams(thrust_max=params.thrust_max, arm=params.thruster_arm)
     switching = Switching.create(scenario["waypoints"], scenario["epsilon"])
     observer = CurrentObserver(ObserverGains(**scenario["observer"]))
+    smoother = CurrentSmoother(float(scenario.get("smoother_omega", 0.05)))
     cstate = ctl.ControllerState(theta0)
     tstate = thr.ThrusterState()
 
@@ -205,6 +206,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
                 bus["heading"],
                 every["navigation"] * dt,
             )
+            vcx_s, vcy_s, vcx_s_dot, vcy_s_dot = smoother.update(ob, every["navigation"] * dt)
             new["nav"] = (
                 ctl.NavInput(
                     ob.x_hat,
@@ -213,10 +215,10 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
                     um,
                     vm,
                     bus["gyro"],
-                    ob.vcx_hat,
-                    ob.vcy_hat,
-                    ob.vcx_hat_dot,
-                    ob.vcy_hat_dot,
+                    vcx_s,
+                    vcy_s,
+                    vcx_s_dot,
+                    vcy_s_dot,
                     ob.phi_c_hat,
                 ),
                 ob.V_c_hat,

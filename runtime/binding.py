@@ -89,7 +89,8 @@ class Binding:
     def __init__(self, node: Node, registry: Registry, epoch_ns: int, clock: str) -> None:
         self.node = node
         self.registry = registry
-        self.epoch_ns = epoch_ns
+        self._epoch_ns = epoch_ns
+        node.epoch_ns = epoch_ns
         self.clock = clock
         self.period_ns = node.period_ns
         self.buffers = {topic: InputBuffer() for topic in node.inputs}
@@ -105,6 +106,16 @@ class Binding:
         self._durations: list[float] = []
         self._window_steps = 0
         self._next_stats_ns = 0
+
+    @property
+    def epoch_ns(self) -> int:
+        """Absolute time of t = 0 [ns], shared with the node."""
+        return self._epoch_ns
+
+    @epoch_ns.setter
+    def epoch_ns(self, value: int) -> None:
+        self._epoch_ns = value
+        self.node.epoch_ns = value
 
     def is_due(self, t_rel_ns: int) -> bool:
         return t_rel_ns % self.period_ns == 0

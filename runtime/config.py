@@ -210,7 +210,39 @@ def load(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Stack:
         raise ConfigError(f"{path}: not valid YAML: {error}") from None
     except ConfigError as error:
         raise ConfigError(f"{path}: {error}") from None
+    if isinstance(raw, dict) and "extends" in raw:
+        raw = _extend(raw, path, seen=(path.resolve(),))
     return from_dict(raw, path, overrides)
+
+
+def _extend(raw: dict, path: Path, seen: tuple[Path, ...]) -> dict:
+    """Resolve ``extends: other.yaml`` (relative to ``path``): the other file, deep-merged with
+    this one's keys. Lets a scenario's noiseless twin state only what differs."""
+    base_name = raw.pop("extends")
+    if not isinstance(base_name, str):
+        raise ConfigError(f"{path}: extends: expected a file name, got {base_name!r}")
+    base_path = (path.parent / base_name).resolve()
+    if base_path in seen:
+        raise ConfigError(f"{path}: extends: {base_name} includes itself")
+    try:
+        base = yaml.load(base_path.read_text(), Loader=_UniqueKeyLoader)
+    except OSError as error:
+        raise ConfigError(f"{path}: extends: {base_name}: {error.strerror}") from None
+    if not isinstance(base, dict):
+        raise ConfigError(f"{base_path}: a stack file must be a mapping")
+    if "extends" in base:
+        base = _extend(base, base_path, (*seen, base_path))
+    return _deep_merge(base, raw)
+
+
+def _deep_merge(base: dict, top: Mapping[str, Any]) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 def set_dotted(config: dict, dotted: str, value: Any) -> None:

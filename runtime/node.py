@@ -75,6 +75,8 @@ class Node:
         self.outputs: dict[str, Port] = {}
         self.rate: float = float(spec.params.get("rate", 0) or 0)
         self.stop_request: tuple[bool, str] | None = None
+        self.epoch_ns = 0
+        """Absolute time of t = 0 [ns]; set by the executor before the first step."""
 
     def declare_input(self, topic: str, type_name: str) -> None:
         """Declare that ``step`` reads the latest message of ``topic`` (stamped before t)."""
@@ -102,6 +104,11 @@ class Node:
     def request_stop(self, ok: bool, reason: str) -> None:
         """Ask the executor to end the run after this step (e.g. mission complete or aborted)."""
         self.stop_request = (ok, reason)
+
+    def stamp_time(self, message: Mapping[str, Any]) -> float:
+        """The run time [s] at which ``message`` was stamped (comparable with ``t``)."""
+        stamp = message["stamp"]
+        return (stamp["sec"] * NS + stamp["nsec"] - self.epoch_ns) / NS
 
     @staticmethod
     def due(t: float, rate_hz: float) -> bool:

@@ -73,7 +73,7 @@ def compile_schema(schema: dict, where: str = "schema") -> Check:
     if unknown:
         raise SchemaError(f"{where}: unsupported keyword(s) {sorted(unknown)}")
     kind = schema.get("type")
-    if kind not in _TYPES:
+    if not isinstance(kind, str) or kind not in _TYPES:
         raise SchemaError(f"{where}: 'type' must be one of {sorted(_TYPES)}, got {kind!r}")
     checks: list[Check] = []
     if "enum" in schema:

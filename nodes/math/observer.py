@@ -179,3 +179,34 @@ class CurrentObserver:
             x_tilde=self.x_tilde,
             y_tilde=self.y_tilde,
         )
+
+
+@dataclass
+class CurrentSmoother:
+    """Critically damped second-order low-pass on the current estimate, for the controller.
+
+    Not in the paper. The controller's alpha1_dot, alpha2_dot need d/dt of the current estimate
+    it uses; for the raw observer that is (18b) k_x2 x~, the innovation itself, i.e. raw
+    position noise, and it is multiplied by gamma / V^_c (tens of metres per m/s) through the
+    moving target point (21). This stage passes the estimate through
+    v_bar'' = omega^2 (v^ - v_bar) - 2 omega v_bar' and hands the controller v_bar and its state
+    v_bar' (analytic, not a difference). The current is constant, so a slow filter costs only
+    convergence time. ``omega`` [rad/s] <= 0 makes it a pass-through of the observer output.
+    """
+
+    omega: float = 0.05
+    vcx_bar: float = 0.0
+    vcy_bar: float = 0.0
+    vcx_bar_dot: float = 0.0
+    vcy_bar_dot: float = 0.0
+
+    def update(self, out: ObserverOutput, dt: float) -> tuple[float, float, float, float]:
+        """Advance by dt [s] (semi-implicit Euler); return (v_cx, v_cy, v_cx', v_cy')."""
+        w = self.omega
+        if w <= 0.0:
+            return out.vcx_hat, out.vcy_hat, out.vcx_hat_dot, out.vcy_hat_dot
+        self.vcx_bar_dot += dt * (w * w * (out.vcx_hat - self.vcx_bar) - 2.0 * w * self.vcx_bar_dot)
+        self.vcy_bar_dot += dt * (w * w * (out.vcy_hat - self.vcy_bar) - 2.0 * w * self.vcy_bar_dot)
+        self.vcx_bar += dt * self.vcx_bar_dot
+        self.vcy_bar += dt * self.vcy_bar_dot
+        return self.vcx_bar, self.vcy_bar, self.vcx_bar_dot, self.vcy_bar_dot

@@ -1,0 +1,10 @@
+# The noiseless twin of waypoints_fast.yaml: same run, exact sensors.
+extends: waypoints_fast.yaml
+name: waypoints_fast_noiseless
+description: "waypoints_fast, no sensor noise"
+nodes:
+  sensors:
+    position: {noise: {}}
+    heading: {noise: {}}
+    velocity: {noise: {}}
+    gyro: {noise: {}}

@@ -1,0 +1,108 @@
+"""Navigation: the ocean-current observer (18)-(19) on position fixes, and the state estimate."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from nodes.common import number, rate, unwrap
+from nodes.math.observer import (
+    CurrentObserver,
+    CurrentSmoother,
+    ObserverGains,
+    V_c,
+    V_c_dot,
+    phi_c,
+    phi_c_dot,
+)
+from runtime.node import Node, NodeSpec
+
+SENSOR_TOPICS = {
+    "sensors/position": "auv.Position",
+    "sensors/heading": "auv.Heading",
+    "sensors/velocity": "auv.Velocity",
+    "sensors/gyro": "auv.Gyro",
+}
+
+
+class Navigation(Node):
+    """Runs the observer at its rate with the latest u_r, v_r, psi and takes each new fix once.
+
+    ``nav/state`` carries the observer's position (x^, y^), the heading unwrapped to a
+    continuous signal, and the measured u_r, v_r, r. ``nav/current`` carries the current the
+    controller uses (the observer estimate through the optional smoother of observer.py, with
+    its analytic derivative), V^_c, a continuous phi^_c (Lemma 3.2) and the residuals x~, y~.
+    """
+
+    PARAMS = {
+        "type": "object",
+        "properties": {
+            "rate": rate(50),
+            "current_rate": number("nav/current rate [Hz]", 10, exclusive_minimum=0),
+            "observer": {
+                "type": "object",
+                "default": {},
+                "properties": {
+                    k: number(f"observer gain {k}", 1.0, exclusive_minimum=0)
+                    for k in ("kx1", "kx2", "ky1", "ky2")
+                },
+            },
+            "smoother_omega": number(
+                "current smoother bandwidth [rad/s]; 0: none", 0.05, minimum=0
+            ),
+        },
+    }
+
+    def __init__(self, spec: NodeSpec) -> None:
+        super().__init__(spec)
+        self.declare_rate(self.params["rate"])
+        for topic, type_name in SENSOR_TOPICS.items():
+            self.declare_input(topic, type_name)
+        self.declare_output("nav/state", "auv.NavState", rate=self.rate)
+        self.declare_output("nav/current", "auv.Current", rate=self.params["current_rate"])
+        self.observer = CurrentObserver(ObserverGains(**self.params["observer"]))
+        self.smoother = CurrentSmoother(self.params["smoother_omega"])
+        self.fix_seq = -1
+        self.psi = 0.0
+        self.phi_c = 0.0
+
+    def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
+        pos, head, vel, gyro = (inputs[topic] for topic in SENSOR_TOPICS)
+        if pos is None or head is None or vel is None or gyro is None:
+            return {}
+        fix = pos["seq"] != self.fix_seq
+        self.fix_seq = pos["seq"]
+        self.psi = unwrap(head["psi"], self.psi)
+        ob = self.observer.update(
+            pos["x"] if fix else None,
+            pos["y"] if fix else None,
+            vel["u_r"],
+            vel["v_r"],
+            head["psi"],
+            1.0 / self.rate,
+        )
+        vcx, vcy, vcx_dot, vcy_dot = self.smoother.update(ob, 1.0 / self.rate)
+        out = {
+            "nav/state": {
+                "x": ob.x_hat,
+                "y": ob.y_hat,
+                "psi": self.psi,
+                "u_r": vel["u_r"],
+                "v_r": vel["v_r"],
+                "r": gyro["r"],
+            }
+        }
+        if self.due(t, self.params["current_rate"]):
+            self.phi_c = phi_c(vcx, vcy, self.phi_c)
+            out["nav/current"] = {
+                "vcx": vcx,
+                "vcy": vcy,
+                "V_c": V_c(vcx, vcy),
+                "phi_c": self.phi_c,
+                "vcx_dot": vcx_dot,
+                "vcy_dot": vcy_dot,
+                "V_c_dot": V_c_dot(vcx, vcy, vcx_dot, vcy_dot),
+                "phi_c_dot": phi_c_dot(vcx, vcy, vcx_dot, vcy_dot),
+                "x_tilde": ob.x_tilde,
+                "y_tilde": ob.y_tilde,
+            }
+        return out

@@ -1,0 +1,129 @@
+"""The mission supervisor: way-point switching (30)-(32), mission state machine, failsafe."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from nodes.common import number, rate
+from nodes.math.switching import Switching
+from runtime.node import Node, NodeSpec
+
+POINT = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
+
+
+class Supervisor(Node):
+    """Publishes the active way-point (``mission/target``) and the mission state.
+
+    The mission is ``complete`` once every ball was visited in order and the vehicle has stayed
+    within ``arrive_radius`` of the last point for ``hold`` seconds; it is ``aborted`` at
+    ``timeout`` otherwise (or, with ``hold`` unset, judged at ``timeout``). When ``nav/state``
+    is older than ``stale`` seconds the state is ``failsafe`` and the target mode ``hold``,
+    which makes the controller command zero thrust; the mission resumes from the same
+    way-point when navigation is back.
+    """
+
+    PARAMS = {
+        "type": "object",
+        "required": ["waypoints"],
+        "properties": {
+            "rate": rate(5),
+            "waypoints": {"type": "array", "items": POINT, "minItems": 1},
+            "epsilon": {
+                "type": "array",
+                "items": {"type": "number", "exclusiveMinimum": 0},
+                "default": [],
+            },
+            "U_d": number("transit surge speed [m/s]", 0.5, exclusive_minimum=0),
+            "arrive_radius": number(
+                "distance to the last point that counts as there [m]", 1.0, exclusive_minimum=0
+            ),
+            "hold": number(
+                "time to stay within arrive_radius to complete [s]", exclusive_minimum=0
+            ),
+            "timeout": number("mission time limit [s]", 600.0, exclusive_minimum=0),
+            "stale": number(
+                "age of nav/state that triggers failsafe [s]", 0.5, exclusive_minimum=0
+            ),
+        },
+    }
+
+    def __init__(self, spec: NodeSpec) -> None:
+        super().__init__(spec)
+        self.declare_rate(self.params["rate"])
+        self.declare_input("nav/state", "auv.NavState")
+        self.declare_output("mission/target", "auv.MissionTarget", rate=self.rate)
+        self.declare_output("mission/status", "auv.MissionStatus", rate=self.rate)
+        waypoints = self.params["waypoints"]
+        self.switching = Switching.create(waypoints, self.params["epsilon"])
+        self.reached: list[dict] = []
+        self.state = "idle"
+        self.reason = "waiting for navigation"
+        self.inside_since: float | None = None
+
+    def _judge(self, t: float, distance: float) -> None:
+        p = self.params
+        all_balls = self.switching.final
+        inside = all_balls and distance <= p["arrive_radius"]
+        if inside and self.inside_since is None:
+            self.inside_since = t
+        elif not inside:
+            self.inside_since = None
+        if p.get("hold") is not None and inside and t - self.inside_since >= p["hold"]:
+            self._finish(True, f"complete: within {p['arrive_radius']:g} m for {p['hold']:g} s")
+        elif t >= p["timeout"]:
+            ok = inside if p.get("hold") is None else False
+            why = (
+                f"timeout at {t:g} s: "
+                + ("within" if inside else "not within")
+                + f" {p['arrive_radius']:g} m of the last point"
+                + ("" if all_balls else f", {len(self.reached)} of {self.switching.n - 1} balls")
+            )
+            self._finish(ok, why)
+
+    def _finish(self, ok: bool, reason: str) -> None:
+        self.state = "complete" if ok else "aborted"
+        self.reason = reason
+        self.request_stop(ok, reason)
+
+    def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
+        nav = inputs["nav/state"]
+        sw = self.switching
+        last = sw.waypoints[-1]
+        mode = "positioning" if sw.final else "transit"
+        distance = 0.0
+        if self.state in ("complete", "aborted"):
+            mode = "hold"
+        elif nav is None or t - self.stamp_time(nav) > self.params["stale"]:
+            if self.state != "idle":
+                self.state, self.reason = "failsafe", "nav/state is stale"
+            mode = "hold"
+        else:
+            p = (nav["x"], nav["y"])
+            before = sw.sigma
+            self.switching = sw = sw.step(p)
+            if sw.sigma != before:
+                self.reached.append({"index": before, "t": t})
+            mode = "positioning" if sw.final else "transit"
+            distance = math.hypot(p[0] - last[0], p[1] - last[1])
+            self.state = mode if sw.final else "running"
+            self.reason = f"heading for way-point {sw.sigma + 1} of {sw.n}"
+            self._judge(t, distance)
+        i = sw.sigma
+        return {
+            "mission/target": {
+                "sigma": i,
+                "n": sw.n,
+                "p_sigma": list(sw.p_sigma),
+                "epsilon": sw.radii[i] if i < len(sw.radii) else 0.0,
+                "mode": mode,
+                "U_d": self.params["U_d"],
+            },
+            "mission/status": {
+                "state": self.state,
+                "reason": self.reason,
+                "sigma": i,
+                "distance": distance,
+                "reached": list(self.reached),
+            },
+        }

@@ -1,0 +1,223 @@
+"""Helpers of the runtime tests: free ports, ``hil`` runs, raw Zenoh clients, MCAP reading.
+
+Everything here drives the real thing: ``hil`` as a subprocess, Zenoh sessions on loopback and
+MCAP files read back with the ``mcap`` library. Each whole-stack run gets its own TCP port.
+"""
+
+from __future__ import annotations
+
+import collections
+import hashlib
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+REPO = Path(__file__).resolve().parents[2]
+DEMO = REPO / "configs" / "demo.yaml"
+EPOCH_NS = 1000
+"""A fixed ``--epoch-ns`` so that stamps (and so payload bytes) are comparable between runs."""
+
+
+def hil_argv() -> list[str]:
+    """The ``hil`` console script of this interpreter, or ``python -m runtime.cli``."""
+    script = Path(sys.executable).with_name("hil")
+    if script.exists():
+        return [str(script)]
+    return [sys.executable, "-m", "runtime.cli"]
+
+
+def pick_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def listen(port: int) -> list[str]:
+    return ["--listen", f"tcp/127.0.0.1:{port}"]
+
+
+def run_hil(*args: str, cwd: Path, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    """Run ``hil ARGS`` to completion and return its output (text)."""
+    return subprocess.run(
+        [*hil_argv(), *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+class LiveHil:
+    """A ``hil`` process whose stdout and stderr lines are timestamped as they arrive."""
+
+    def __init__(self, *args: str, cwd: Path) -> None:
+        self.popen = subprocess.Popen(
+            [*hil_argv(), *args],
+            cwd=cwd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            text=True,
+        )
+        self.lines: list[tuple[float, str, str]] = []
+        self._lock = threading.Lock()
+        self._readers = [
+            threading.Thread(target=self._read, args=(stream, name), daemon=True)
+            for stream, name in ((self.popen.stdout, "out"), (self.popen.stderr, "err"))
+        ]
+        for reader in self._readers:
+            reader.start()
+
+    def _read(self, stream, name: str) -> None:
+        for line in stream:
+            with self._lock:
+                self.lines.append((time.monotonic(), name, line.rstrip("\n")))
+
+    def wait(self, timeout: float) -> int:
+        code = self.popen.wait(timeout)
+        for reader in self._readers:
+            reader.join(timeout=5)
+        return code
+
+    def text(self) -> str:
+        with self._lock:
+            return "\n".join(f"[{name}] {line}" for _, name, line in self.lines)
+
+    def first_line(self, needle: str) -> tuple[float, str] | None:
+        with self._lock:
+            for when, _, line in self.lines:
+                if needle in line:
+                    return when, line
+        return None
+
+    def kill(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.kill()
+            self.popen.wait(10)
+
+
+def children_of(pid: int) -> dict[int, list[str]]:
+    """Direct children of ``pid`` and their argv, read from /proc."""
+    out = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            if ppid == pid:
+                argv = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
+                out[int(entry)] = [a.decode() for a in argv if a]
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def node_pid(up_pid: int, name: str) -> int | None:
+    """PID of the ``hil node NAME`` child of the orchestrator ``up_pid``."""
+    for pid, argv in children_of(up_pid).items():
+        if "node" in argv and argv[argv.index("node") + 1 : argv.index("node") + 2] == [name]:
+            return pid
+    return None
+
+
+def raw_client(port: int):
+    """A bare zenoh-python client session on the router at ``port`` (not the runtime's helper)."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("client"))
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def wait_for_sample(session, key: str, timeout: float) -> bytes | None:
+    """Subscribe to ``key`` and return the first payload seen within ``timeout`` s."""
+    got: list[bytes] = []
+    event = threading.Event()
+
+    def on_sample(sample) -> None:
+        got.append(sample.payload.to_bytes())
+        event.set()
+
+    deadline = time.monotonic() + timeout
+    sub = session.declare_subscriber(key, on_sample)
+    try:
+        while not event.wait(0.05):
+            if time.monotonic() > deadline:
+                return None
+        return got[0]
+    finally:
+        sub.undeclare()
+
+
+@dataclass
+class Recording:
+    """An MCAP file read back: messages per topic in file order, schemas, metadata, chunks."""
+
+    path: Path
+    messages: dict[str, list] = field(default_factory=lambda: collections.defaultdict(list))
+    channels: dict[str, object] = field(default_factory=dict)
+    schemas: dict[str, object] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    chunk_compressions: set[str] = field(default_factory=set)
+
+    def payloads(self, topic: str) -> list[bytes]:
+        return [m.data for m in self.messages[topic]]
+
+    def decoded(self, topic: str) -> list[dict]:
+        return [json.loads(m.data) for m in self.messages[topic]]
+
+    def digest(self, topic: str) -> str:
+        """A hash of the topic's payload bytes, in order, each length-prefixed."""
+        h = hashlib.sha256()
+        for data in self.payloads(topic):
+            h.update(len(data).to_bytes(8, "little"))
+            h.update(data)
+        return h.hexdigest()
+
+    def data_topics(self) -> list[str]:
+        return sorted(t for t in self.messages if not t.startswith("stats/"))
+
+
+def read_mcap(path: Path) -> Recording:
+    """Read every message, channel, schema, metadata record and chunk index of ``path``."""
+    rec = Recording(Path(path))
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None, f"{path}: no summary section (file not finished?)"
+        rec.chunk_compressions = {c.compression for c in summary.chunk_indexes}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            rec.messages[channel.topic].append(message)
+            rec.channels[channel.topic] = channel
+            if schema is not None:
+                rec.schemas[channel.topic] = schema
+        for record in reader.iter_metadata():
+            rec.metadata[record.name] = dict(record.metadata)
+    return rec
+
+
+def stack_runs(
+    tmp: Path, port: int
+) -> tuple[Path, Path, subprocess.CompletedProcess, subprocess.CompletedProcess]:
+    """Record the demo with ``hil sim`` and with ``hil up --clock lockstep`` (same seed, epoch)."""
+    sim = tmp / "sim.mcap"
+    up = tmp / "lockstep.mcap"
+    common = ["--epoch-ns", str(EPOCH_NS)]
+    sim_run = run_hil("sim", str(DEMO), "--record", str(sim), "--quiet", *common, cwd=tmp)
+    up_run = run_hil(
+        "up", str(DEMO), "--clock", "lockstep", "--record", str(up), *common, *listen(port), cwd=tmp
+    )
+    return sim, up, sim_run, up_run
