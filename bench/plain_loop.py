@@ -24,12 +24,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nodes.math import control as ctl  # noqa: E402
-from nodes.math import thrusters as thr  # noqa: E402
-from nodes.math.model import SireneParams, rk4_step  # noqa: E402
-from nodes.math.noise import make_noise  # noqa: E402
-from nodes.math.observer import CurrentObserver, CurrentSmoother, ObserverGains  # noqa: E402
-from nodes.math.switching import Switching  # noqa: E402
+from nodes.math import control as ctl
+from nodes.math import thrusters as thr
+from nodes.math.model import SireneParams, rk4_step
+from nodes.math.noise import make_noise
+from nodes.math.observer import CurrentObserver, CurrentSmoother, ObserverGains
+from nodes.math.switching import Switching
 
 TICK_HZ = 200
 RATES_HZ = {
@@ -57,6 +57,7 @@ PAPER_WAYPOINTS = (
 )
 PAPER_EPSILON = (5.0, 5.0, 5.0, 5.0, 20.0, 5.0, 5.0, 5.0, 5.0, 5.0)
 
+SMOOTHER_OMEGA = 0.05  # rad/s, CurrentSmoother between observer and controller (not in the paper)
 POSITIONING_GAINS = {"k1": 0.04, "k2": 0.8, "k3": 2.0e3, "k4": 500.0, "gamma": 15.0}
 WAYPOINT_GAINS = {"k1": 0.04, "k2": 1.8, "k3": 1.0e3, "k4": 500.0, "gamma": 15.0}
 
@@ -70,6 +71,7 @@ SCENARIOS: list[dict[str, Any]] = [
         "phi_c": 0.0,
         "gains": POSITIONING_GAINS,
         "observer": {"kx1": 1.0, "kx2": 1.0, "ky1": 1.0, "ky2": 1.0},
+        "smoother_omega": SMOOTHER_OMEGA,
         "duration": 400.0,
     },
     {
@@ -81,6 +83,7 @@ SCENARIOS: list[dict[str, Any]] = [
         "phi_c": math.pi / 4,
         "gains": POSITIONING_GAINS,
         "observer": {"kx1": 1.0, "kx2": 1.0, "ky1": 1.0, "ky2": 1.0},
+        "smoother_omega": SMOOTHER_OMEGA,
         "duration": 400.0,
     },
     {
@@ -92,6 +95,7 @@ SCENARIOS: list[dict[str, Any]] = [
         "phi_c": 0.0,
         "gains": {**WAYPOINT_GAINS, "U_d": 0.5},
         "observer": {"kx1": 1.0, "kx2": 0.25, "ky1": 1.0, "ky2": 0.25},
+        "smoother_omega": SMOOTHER_OMEGA,
         "duration": 900.0,
     },
     {
@@ -103,6 +107,7 @@ SCENARIOS: list[dict[str, Any]] = [
         "phi_c": math.pi / 4,
         "gains": {**WAYPOINT_GAINS, "U_d": 0.5},
         "observer": {"kx1": 1.0, "kx2": 0.25, "ky1": 1.0, "ky2": 0.25},
+        "smoother_omega": SMOOTHER_OMEGA,
         "duration": 900.0,
     },
     {
@@ -114,6 +119,7 @@ SCENARIOS: list[dict[str, Any]] = [
         "phi_c": math.pi / 4,
         "gains": {**WAYPOINT_GAINS, "U_d": 1.0},
         "observer": {"kx1": 1.0, "kx2": 0.25, "ky1": 1.0, "ky2": 0.25},
+        "smoother_omega": SMOOTHER_OMEGA,
         "duration": 600.0,
     },
 ]
@@ -137,7 +143,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
     tparams = thr.ThrusterParams(thrust_max=params.thrust_max, arm=params.thruster_arm)
     switching = Switching.create(scenario["waypoints"], scenario["epsilon"])
     observer = CurrentObserver(ObserverGains(**scenario["observer"]))
-    smoother = CurrentSmoother(float(scenario.get("smoother_omega", 0.05)))
+    smoother = CurrentSmoother(float(scenario["smoother_omega"]))
     cstate = ctl.ControllerState(theta0)
     tstate = thr.ThrusterState()
 
@@ -164,7 +170,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
     visit_times: list[float | None] = [None] * (n_pts - 1)
     next_ball = 0
     switch_times: list[float] = []
-    log_t, log_d, log_psi, log_u, log_vc = [], [], [], [], []
+    log_t, log_d, log_vc, log_vc_bar = [], [], [], []
     sat_count = 0
     thr_count = 0
     max_tau = [0.0, 0.0]
@@ -222,6 +228,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
                     ob.phi_c_hat,
                 ),
                 ob.V_c_hat,
+                math.hypot(vcx_s, vcy_s),
             )
         if k % every["switching"] == 0 and bus["nav"] is not None:
             nav = bus["nav"][0]
@@ -253,9 +260,8 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
         if k % (TICK_HZ // 10) == 0:
             log_t.append(t)
             log_d.append(math.hypot(x - p_final[0], y - p_final[1]))
-            log_psi.append(psi)
-            log_u.append(u)
             log_vc.append(bus["nav"][1] if bus["nav"] is not None else 0.0)
+            log_vc_bar.append(bus["nav"][2] if bus["nav"] is not None else 0.0)
 
         tau_u, tau_r = bus["applied"]
         state = rk4_step(state, tau_u, tau_r, vcx, vcy, params, dt)
@@ -264,7 +270,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
     x, y, psi, u, v, r = state
     t_arr = np.array(log_t)
     last = t_arr >= t_arr[-1] - 100.0
-    psi_err = math.degrees(_wrap(psi - phic - math.pi))
+    psi_err = math.degrees(_wrap(psi - phic - math.pi)) if Vc > 0 else float("nan")
     theta_err = np.linalg.norm(np.array(cstate.theta_hat) - np.array(theta_true))
     return {
         "final_distance": math.hypot(x - p_final[0], y - p_final[1]),
@@ -272,6 +278,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
         "psi_error_deg": psi_err,
         "u_r_final": u,
         "V_c_hat_final": log_vc[-1],
+        "V_c_bar_final": log_vc_bar[-1],
         "V_c_hat_error_pct": 100.0 * abs(log_vc[-1] - Vc) / Vc if Vc > 0 else float("nan"),
         "balls_in_order": next_ball == n_pts - 1,
         "balls_visited": next_ball,
@@ -318,7 +325,7 @@ def main() -> int:
     """Run every scenario with and without noise; print the table, wall time and RT factor."""
     header = (
         f"{'scenario':26s} {'noise':5s} {'T[s]':>5s} {'d_end':>7s} {'d_100':>7s} "
-        f"{'dpsi[deg]':>9s} {'u_end':>6s} {'Vc^':>6s} {'balls':>6s} {'sat%':>5s} "
+        f"{'dpsi[deg]':>9s} {'u_end':>6s} {'Vc^':>6s} {'Vc_bar':>6s} {'balls':>6s} {'sat%':>5s} "
         f"{'wall[s]':>7s} {'RTF':>6s}  verdict"
     )
     print(header)
@@ -338,6 +345,7 @@ def main() -> int:
                 f"{sc['name']:26s} {'yes' if noise else 'no':5s} {f['duration']:5.0f} "
                 f"{f['final_distance']:7.3f} {f['mean_distance_last100']:7.3f} "
                 f"{f['psi_error_deg']:9.2f} {f['u_r_final']:6.3f} {f['V_c_hat_final']:6.3f} "
+                f"{f['V_c_bar_final']:6.3f} "
                 f"{f['balls_visited']:>2d}/{f['balls_total']:<3d} "
                 f"{100 * f['saturated_fraction']:5.1f} {wall:7.2f} {f['duration'] / wall:6.0f}  "
                 f"{'ok' if not fails else '; '.join(fails)}"

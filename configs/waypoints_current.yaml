@@ -36,3 +36,4 @@ nodes:
     U_d: 0.5
     arrive_radius: 5.0
     timeout: 900
+  visualizer: {rate: 10, scene_rate: 1}

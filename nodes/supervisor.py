@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 from nodes.common import number, rate
 from nodes.math.switching import Switching
+from nodes.report import mission_figures, summary_lines
 from runtime.node import Node, NodeSpec
 
 POINT = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
@@ -127,3 +130,8 @@ class Supervisor(Node):
                 "reached": list(self.reached),
             },
         }
+
+    @classmethod
+    def summarize(cls, stack: Mapping[str, Any], mcap_path: Path) -> list[str]:
+        """The mission summary of a recorded run (balls, final distance, heading, V^c)."""
+        return summary_lines(mission_figures(stack, Path(mcap_path)))

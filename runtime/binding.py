@@ -6,11 +6,11 @@ Transport-free, so the in-process, lockstep and real-time executors share one be
 
 from __future__ import annotations
 
+import bisect
 import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +23,9 @@ BURST_S = 1.0
 """Rejects on one topic within this many seconds of the last report are summarised, not logged."""
 
 log = logging.getLogger("hil.binding")
+
+Outgoing = tuple[str, bytes, int]
+"""An encoded output: topic, payload bytes, seq."""
 
 
 @dataclass
@@ -70,7 +73,12 @@ class InputBuffer:
         self.last_seq = -1
 
     def push(self, message: dict) -> None:
-        self._queue.append((stamp_ns(message), message))
+        stamp = stamp_ns(message)
+        queue = self._queue
+        if not queue or stamp >= queue[-1][0]:
+            queue.append((stamp, message))
+        else:  # out of stamp order (e.g. a foreign, future-stamped message): keep it sorted
+            queue.insert(bisect.bisect_right([s for s, _ in queue], stamp), (stamp, message))
         self.last_seq = max(self.last_seq, message["seq"])
 
     def latest_before(self, t_ns: int) -> dict | None:
@@ -149,8 +157,8 @@ class Binding:
                     return late
                 self.lock.wait(remaining)
 
-    def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[tuple[str, bytes]]:
-        """Run one step at run time ``t_rel_ns`` and return the encoded outputs to publish."""
+    def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[Outgoing]:
+        """Run one step at run time ``t_rel_ns``; return (topic, bytes, seq) to publish."""
         t_abs = self.epoch_ns + t_rel_ns
         with self.lock:
             inputs = {topic: buf.latest_before(t_abs) for topic, buf in self.buffers.items()}
@@ -163,7 +171,7 @@ class Binding:
         self._durations.append(time.perf_counter() - started)
         return encoded
 
-    def _encode(self, outputs: dict[str, dict], t_abs: int) -> list[tuple[str, bytes]]:
+    def _encode(self, outputs: dict[str, dict], t_abs: int) -> list[Outgoing]:
         encoded = []
         for topic, payload in (outputs or {}).items():
             type_name = self.out_types.get(topic)
@@ -174,8 +182,8 @@ class Binding:
             except ValueError as error:
                 self.rejects.add(f"out:{topic}", Reject("nonfinite", str(error)))
                 continue
+            encoded.append((topic, data, self.seq[topic]))
             self.seq[topic] += 1
-            encoded.append((topic, data))
         return encoded
 
     def last_seqs(self) -> dict[str, int]:
@@ -189,7 +197,7 @@ class Binding:
             return t_rel_ns > 0
         return False
 
-    def stats(self, t_rel_ns: int, window_s: float) -> tuple[str, bytes]:
+    def stats(self, t_rel_ns: int, window_s: float) -> Outgoing:
         """Encode this node's statistics for the last window and start a new one."""
         late = np.asarray(self._lateness or [0.0])
         dur = np.asarray(self._durations or [0.0])
@@ -212,9 +220,5 @@ class Binding:
         self._window_steps = 0
         seq = self.seq.setdefault(self.stats_topic, 0)
         self.seq[self.stats_topic] = seq + 1
-        return self.stats_topic, self.registry.encode(
-            "hil.NodeStats", payload, self.epoch_ns + t_rel_ns, seq
-        )
-
-
-Deliver = Callable[[str, bytes], None]
+        data = self.registry.encode("hil.NodeStats", payload, self.epoch_ns + t_rel_ns, seq)
+        return self.stats_topic, data, seq

@@ -50,14 +50,21 @@ class Reject:
     detail: str
 
 
+FOREIGN_PREFIXES = ("foxglove.",)
+"""Types defined by others (Foxglove's well-known schemas) carry no ``stamp``/``seq`` fields:
+their stamp and seq travel only in the transport attachment and the MCAP record."""
+
+
 @dataclass(frozen=True)
 class MessageType:
-    """A named message type: its JSON Schema text and compiled check."""
+    """A named message type: its JSON Schema text and compiled check. ``envelope`` is True when
+    the payload itself carries ``stamp`` and ``seq`` (every auv-hil type)."""
 
     name: str
     schema: dict
     schema_text: bytes
     check: Check
+    envelope: bool = True
 
 
 def _reject_constant(text: str) -> float:
@@ -99,9 +106,10 @@ class Registry:
         except SchemaError as error:
             raise SchemaError(f"schema {name}: {error}") from None
         props = schema.get("properties", {})
-        if "stamp" not in props or "seq" not in props:
+        envelope = "stamp" in props and "seq" in props
+        if not envelope and not name.startswith(FOREIGN_PREFIXES):
             raise SchemaError(f"schema {name}: every message type needs 'stamp' and 'seq'")
-        kind = MessageType(name, schema, text or json.dumps(schema).encode(), check)
+        kind = MessageType(name, schema, text or json.dumps(schema).encode(), check, envelope)
         self.types[name] = kind
         return kind
 
@@ -113,9 +121,13 @@ class Registry:
             raise KeyError(f"unknown message type {name!r} (known: {sorted(self.types)})") from None
 
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
-        """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first; NaN/inf raise ValueError."""
-        message = {"stamp": stamp_of(t_ns), "seq": seq}
-        message.update(payload)
+        """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
+        NaN/inf raise ValueError."""
+        if self.types[type_name].envelope:
+            message = {"stamp": stamp_of(t_ns), "seq": seq}
+            message.update(payload)
+        else:
+            message = payload
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
@@ -141,6 +153,21 @@ class Registry:
 
 
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
+
+
+def attachment(t_ns: int, seq: int) -> bytes:
+    """The transport attachment of every message: ``<stamp ns>:<seq>``."""
+    return b"%d:%d" % (t_ns, seq)
+
+
+def parse_attachment(data: bytes | None) -> tuple[int, int] | None:
+    """(stamp [ns], seq) from an attachment, or None when absent or malformed."""
+    if not data:
+        return None
+    stamp, sep, seq = data.partition(b":")
+    if not sep or not stamp.isdigit() or not seq.isdigit():
+        return None
+    return int(stamp), int(seq)
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:

@@ -113,12 +113,18 @@ class _UniqueKeyLoader(yaml.SafeLoader):
 
 def _mapping(loader: _UniqueKeyLoader, node: yaml.MappingNode) -> dict:
     seen: dict = {}
+    path = loader.__dict__.setdefault("key_path", [])  # keys of the mappings being built
     for key_node, value_node in node.value:
         key = loader.construct_object(key_node, deep=True)
         if key in seen:
             line = key_node.start_mark.line + 1
-            raise ConfigError(f"line {line}: duplicate key {key!r}")
-        seen[key] = loader.construct_object(value_node, deep=True)
+            where = ".".join(str(k) for k in [*path, key])
+            raise ConfigError(f"{where}: duplicate key {key!r} (line {line})")
+        path.append(key)
+        try:
+            seen[key] = loader.construct_object(value_node, deep=True)
+        finally:
+            path.pop()
     return seen
 
 
@@ -296,7 +302,10 @@ def from_dict(
     config["nodes"] = {n: s for n, s in config["nodes"].items() if s.get("enabled", True)}
     parse_clock(config["clock"]["mode"])
     classes = {name: cls for name, cls in classes.items() if name in config["nodes"]}
-    keys.check_name("vehicle.id", config["vehicle"]["id"])
+    try:
+        keys.check_name("vehicle.id", config["vehicle"]["id"])
+    except ValueError as error:
+        raise ConfigError(f"vehicle.id: {error}") from None
     stack = Stack(config, source.resolve() if source else None, classes)
     _resolve_graph(stack)
     return stack

@@ -28,7 +28,7 @@ def period_ns(rate_hz: float, where: str = "rate") -> int:
         raise ValueError(f"{where}: expected a positive number, got {rate_hz!r}")
     exact = NS / rate_hz
     period = round(exact)
-    if abs(exact - period) > 1e-6 * exact:
+    if abs(exact - period) > 1e-3:  # float noise only: 3 Hz (333333333.3 ns) is refused
         raise ValueError(f"{where}: {rate_hz} Hz has no whole-nanosecond period")
     return period
 

@@ -20,8 +20,8 @@ from typing import Any
 import zenoh
 
 from runtime import keys, transport
-from runtime.binding import Binding
-from runtime.codec import Registry
+from runtime.binding import Binding, Outgoing
+from runtime.codec import Registry, attachment
 from runtime.config import Stack
 from runtime.executors import EXIT_OK, EXIT_RUNTIME
 from runtime.node import NS
@@ -90,15 +90,15 @@ class NodeProcess:
         self.stop.set()
         self._ticks.put(None)
 
-    def _publish(self, outputs: list[tuple[str, bytes]]) -> None:
-        for topic, data in outputs:
-            self._publishers[topic].put(data)
+    def _publish(self, outputs: list[Outgoing], t_abs: int) -> None:
+        for topic, data, seq in outputs:
+            self._publishers[topic].put(data, attachment=attachment(t_abs, seq))
 
     def _step(self, t_rel: int, lateness: float = 0.0) -> None:
         out = self.binding.step(t_rel, lateness)
         if self.binding.stats_due(t_rel, self.stats_period_ns):
             out.append(self.binding.stats(t_rel, self.stats_period_ns / NS))
-        self._publish(out)
+        self._publish(out, self.binding.epoch_ns + t_rel)
 
     def _final_ack(self) -> None:
         self._ack.put(json.dumps({"final": True, "seqs": self.binding.last_seqs()}))

@@ -25,7 +25,7 @@ from typing import Any
 import zenoh
 
 from runtime import keys, transport
-from runtime.codec import Registry, peek_header
+from runtime.codec import Registry, parse_attachment, peek_header
 from runtime.config import Stack
 from runtime.mcap_log import McapLog
 from runtime.process import query_info
@@ -116,19 +116,21 @@ class Recorder:
         return self.epoch + int((time.time_ns() - self.epoch) * self.warp)
 
     def _on_data(self, sample: zenoh.Sample) -> None:
-        self.queue.put((str(sample.key_expr), sample.payload.to_bytes(), self.now()))
+        extra = sample.attachment
+        header = parse_attachment(extra.to_bytes() if extra is not None else None)
+        self.queue.put((str(sample.key_expr), sample.payload.to_bytes(), self.now(), header))
 
     def start(self, info: dict) -> None:
         """The clock is known: set the time domain and write the run metadata first."""
         self.info = info
         self.epoch = int(info["epoch_ns"])
-        self.queue.put(("@meta", json.dumps(info).encode(), 0))
+        self.queue.put(("@meta", json.dumps(info).encode(), 0, None))
 
     def _on_tick(self, sample: zenoh.Sample) -> None:
         self.t_tick = json.loads(sample.payload.to_bytes())["t"]
 
     def _on_finish(self, sample: zenoh.Sample) -> None:
-        self.queue.put(("@finish", sample.payload.to_bytes(), 0))
+        self.queue.put(("@finish", sample.payload.to_bytes(), 0, None))
 
     def _drain(self) -> None:
         prefix = len(keys.ROOT) + len(self.vehicle) + 2
@@ -138,7 +140,7 @@ class Recorder:
         deadline = 0.0
         while True:
             try:
-                key, data, t_recv = self.queue.get(timeout=0.2)
+                key, data, t_recv, header = self.queue.get(timeout=0.2)
             except queue.Empty:
                 log_.maybe_flush()
                 if expect is not None and (self._caught_up(expect) or time.monotonic() > deadline):
@@ -156,7 +158,8 @@ class Recorder:
                     break
                 continue
             topic = key[prefix:]
-            header = peek_header(data)
+            if header is None:
+                header = peek_header(data)
             if header is None:
                 self.unparsed += 1
                 log_.write(topic, None, data, t_recv, t_recv, 0)
@@ -209,7 +212,8 @@ def run_recorder(stack: Stack, path: Path, connect: list[str] | None = None) -> 
         recorder.start(info)
 
         def on_term(signum: int, frame: Any) -> None:
-            recorder.queue.put(("@finish", json.dumps({"expect": {}, "timeout": 0}).encode(), 0))
+            stop = json.dumps({"expect": {}, "timeout": 0}).encode()
+            recorder.queue.put(("@finish", stop, 0, None))
 
         signal.signal(signal.SIGTERM, on_term)
         recorder.done.wait()

@@ -52,13 +52,12 @@ def run(
                 out = binding.step(t_ns)
                 if binding.stats_due(t_ns, stats_period):
                     out.append(binding.stats(t_ns, stats_period / NS))
-                for topic, data in out:
+                for topic, data, seq in out:
                     messages += 1
                     for reader in readers.get(topic, ()):
                         reader.receive(topic, data)
                     if recorder is not None:
                         t_abs = epoch_ns + t_ns
-                        seq = binding.seq[topic] - 1
                         recorder.write(
                             topic, types.get(topic, "hil.NodeStats"), data, t_abs, t_abs, seq
                         )

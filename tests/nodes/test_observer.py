@@ -1,5 +1,6 @@
 """Current observer (18)-(19): error dynamics, sampled fixes, V_c and continuous phi_c."""
 
+import itertools
 import math
 
 import numpy as np
@@ -93,7 +94,7 @@ def test_phi_c_is_continuous_across_pi():
         phi = obs.phi_c(math.cos(a), math.sin(a), phi)
         seq.append(phi)
     assert seq[-1] == pytest.approx(0.05 * 399)
-    assert max(abs(b - a) for a, b in zip(seq, seq[1:], strict=False)) < 0.051
+    assert max(abs(b - a) for a, b in itertools.pairwise(seq)) < 0.051
     assert obs.phi_c(0.0, 0.0, 1.234) == 1.234
 
 

@@ -221,3 +221,16 @@ def stack_runs(
         "up", str(DEMO), "--clock", "lockstep", "--record", str(up), *common, *listen(port), cwd=tmp
     )
     return sim, up, sim_run, up_run
+
+
+_HEAD = b'{"stamp":{"sec":1,"nsec":0},"seq":0,'
+MALFORMED_SIGNALS: list[tuple[str, bytes, str]] = [
+    ("not-json", b"this is not json", "malformed"),
+    ("wrong-type", _HEAD + b'"value":"1.5"}', "schema"),
+    ("missing-key", _HEAD[:-1] + b"}", "schema"),
+    ("nan-literal", _HEAD + b'"value":NaN}', "nonfinite"),
+    ("huge-number", _HEAD + b'"value":1e999}', "nonfinite"),
+    ("oversize", _HEAD + b'"value":0,"pad":"' + b"x" * (300 * 1024) + b'"}', "oversize"),
+    ("truncated", (_HEAD + b'"value":0.25}')[:-7], "malformed"),
+]
+"""One bad ``demo.Signal`` payload of each kind, with the Reject reason the codec must give."""

@@ -51,9 +51,7 @@ def test_properties_are_checked_with_their_path():
         "properties": {
             "nodes": {
                 "type": "object",
-                "properties": {
-                    "x": {"type": "object", "properties": {"rate": {"type": "number"}}}
-                },
+                "properties": {"x": {"type": "object", "properties": {"rate": {"type": "number"}}}},
             }
         },
     }
