@@ -96,7 +96,7 @@ class Visualizer(Node):
             {},
         )
         self.waypoints = [tuple(p) for p in sup.get("waypoints", [])]
-        self.radii = list(sup.get("epsilon") or []) + [sup.get("arrive_radius", 1.0)]
+        self.radii = [*(sup.get("epsilon") or []), sup.get("arrive_radius", 1.0)]
         self.path: deque[dict] = deque(maxlen=self.params["path_points"])
         self.last_state: str | None = None
 
