@@ -4,7 +4,7 @@ name: positioning_noiseless
 description: "positioning, no sensor noise"
 nodes:
   sensors:
-    position: {noise: {}}
-    heading: {noise: {}}
-    velocity: {noise: {}}
-    gyro: {noise: {}}
+    position: {noise: {uniform: 0.0}}
+    heading: {noise: {uniform: 0.0}}
+    velocity: {noise: {uniform: 0.0}}
+    gyro: {noise: {uniform: 0.0}}

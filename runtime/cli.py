@@ -1,4 +1,5 @@
-"""The ``hil`` command: ``sim``, ``up``, ``node``, ``record``, ``topics``, ``echo``.
+"""The ``hil`` command: ``sim``, ``up``, ``node``, ``record``, ``check``, ``replay``, ``topics``,
+``echo``.
 
 ``main()`` parses; each ``cmd_*`` function does the work and returns the exit code.
 """
@@ -199,6 +200,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     return run_recorder(stack, Path(args.out), args.connect.split(",") if args.connect else None)
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    from runtime.check import run_cli
+
+    return run_cli(Path(args.run), args.spec, args.plots, args.json)
+
+
 def _tool_session(args: argparse.Namespace):
     from runtime import transport
 
@@ -335,6 +342,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--connect", metavar="ENDPOINTS", help="router endpoints (default: the config's)"
     )
     p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("check", help="figures of a recorded run held against a spec")
+    p.add_argument("run", help="the run's MCAP file")
+    p.add_argument("--spec", help="spec YAML (default: configs/specs/<run name>.yaml)")
+    p.add_argument("--plots", metavar="DIR", help="also write PNG figures to DIR")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_check)
 
     for name, helptext in (
         ("topics", "list live keys with rate and last stamp"),

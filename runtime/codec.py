@@ -126,6 +126,7 @@ class Registry:
         if self.types[type_name].envelope:
             message = {"stamp": stamp_of(t_ns), "seq": seq}
             message.update(payload)
+            message["stamp"], message["seq"] = stamp_of(t_ns), seq
         else:
             message = payload
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()

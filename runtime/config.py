@@ -85,6 +85,8 @@ _NODE_COMMON = {
 
 
 RESERVED_NAMES = frozenset({"recorder"})
+MIN_TICK_NS = 1_000_000
+"""The smallest base tick a stack may have: every node period is a multiple of it."""
 
 
 class ConfigError(ValueError):
@@ -234,6 +236,8 @@ def _extend(raw: dict, path: Path, seen: tuple[Path, ...]) -> dict:
         base = yaml.load(base_path.read_text(), Loader=_UniqueKeyLoader)
     except OSError as error:
         raise ConfigError(f"{path}: extends: {base_name}: {error.strerror}") from None
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{base_path}: not valid YAML: {error}") from None
     if not isinstance(base, dict):
         raise ConfigError(f"{base_path}: a stack file must be a mapping")
     if "extends" in base:
@@ -369,5 +373,11 @@ def _resolve_graph(stack: Stack) -> None:
                     f"nodes.{name}: input {topic!r} expects {port.type}, "
                     f"but {publishers[topic]} publishes {ports[topic].type}"
                 )
+    if stack.base_period_ns() < MIN_TICK_NS:
+        periods = {n: node.period_ns for n, node in stack.nodes.items()}
+        raise ConfigError(
+            f"nodes: the rates give a base tick of {stack.base_period_ns()} ns "
+            f"(periods {periods} ns); choose rates whose periods share a divisor of at least 1 ms"
+        )
     for cls in {type(node) for node in stack.nodes.values()}:
         stack.warnings.extend(cls.check_stack(stack.config))

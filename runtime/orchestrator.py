@@ -22,7 +22,7 @@ from pathlib import Path
 import zenoh
 
 from runtime import keys, transport
-from runtime.config import Stack, parse_clock
+from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
     EXIT_INTERRUPTED,
     EXIT_MISSION_FAILED,
@@ -83,7 +83,7 @@ class Orchestrator:
         self.local = options.only or list(stack.nodes)
         unknown = sorted(set(self.local) - set(stack.nodes))
         if unknown:
-            raise ValueError(
+            raise ConfigError(
                 f"--only: no node(s) {unknown} in {stack.name} (have {sorted(stack.nodes)})"
             )
         self.expected = set(self.local) if self.satellite else set(stack.nodes)

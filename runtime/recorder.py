@@ -164,6 +164,8 @@ class Recorder:
                 self.unparsed += 1
                 log_.write(topic, None, data, t_recv, t_recv, 0)
             else:
+                if self.lockstep:  # data of tick k can overtake the tick message itself
+                    t_recv = max(t_recv, header[0])
                 log_.write(topic, types.get(topic), data, t_recv, header[0], header[1])
             if expect is not None and self._caught_up(expect):
                 break

@@ -131,15 +131,31 @@ def node_pid(up_pid: int, name: str) -> int | None:
     return None
 
 
-def raw_client(port: int):
-    """A bare zenoh-python client session on the router at ``port`` (not the runtime's helper)."""
+def raw_client(port: int, timeout: float = 20.0):
+    """A bare zenoh-python client session on the router at ``port`` (not the runtime's helper),
+    retried until the router listens."""
     import zenoh
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("client"))
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+    deadline = time.monotonic() + timeout
+    while True:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps("client"))
+        conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
+
+
+def gone(pid: int) -> bool:
+    """True when process ``pid`` has exited (absent, or a zombie awaiting its parent)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
 
 
 def wait_for_sample(session, key: str, timeout: float) -> bytes | None:
@@ -234,3 +250,15 @@ MALFORMED_SIGNALS: list[tuple[str, bytes, str]] = [
     ("truncated", (_HEAD + b'"value":0.25}')[:-7], "malformed"),
 ]
 """One bad ``demo.Signal`` payload of each kind, with the Reject reason the codec must give."""
+
+
+def run_hil_async(*args: str, cwd: Path) -> subprocess.Popen:
+    """Start ``hil ARGS`` with stdout and stderr piped (text); the caller communicates."""
+    return subprocess.Popen(
+        [*hil_argv(), *args],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        stdin=subprocess.DEVNULL,
+        text=True,
+    )
