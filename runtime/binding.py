@@ -134,13 +134,18 @@ class Binding:
         if type_name is None:
             return None
         message = self.registry.decode(type_name, data)
-        with self.lock:
-            if isinstance(message, Reject):
+        if isinstance(message, Reject):
+            with self.lock:
                 self.rejects.add(topic, message)
-                return None
+            return None
+        self.accept(topic, message)
+        return message
+
+    def accept(self, topic: str, message: dict) -> None:
+        """Buffer an input message that is already decoded and valid (read-only for the node)."""
+        with self.lock:
             self.buffers[topic].push(message)
             self.lock.notify_all()
-        return message
 
     def wait_for(self, expect: dict[str, int], timeout: float) -> list[str]:
         """Block until each input topic has seen seq >= expect[topic]; return the late ones."""

@@ -7,6 +7,7 @@ name. The same class runs unchanged in-process, in lockstep and in real time.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import zlib
 from collections.abc import Mapping
@@ -22,6 +23,7 @@ NODE_GROUP = "auv_hil.nodes"
 NS = 1_000_000_000
 
 
+@functools.lru_cache(maxsize=256)
 def period_ns(rate_hz: float, where: str = "rate") -> int:
     """The period of ``rate_hz`` in integer nanoseconds; rates must give an exact period."""
     if not isinstance(rate_hz, int | float) or isinstance(rate_hz, bool) or not rate_hz > 0:

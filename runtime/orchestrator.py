@@ -16,8 +16,10 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -69,6 +71,9 @@ class UpOptions:
     status_period: float = 1.0
     log_dir: Path | None = None
     extra_env: dict[str, str] = field(default_factory=dict)
+    session_hooks: list[Callable[[zenoh.Session, str], Any]] = field(default_factory=list)
+    """Called with the orchestrator's session and the vehicle id before any node starts (the
+    Foxglove bridge attaches here); whatever each returns is ``close()``d after the run."""
 
 
 class Orchestrator:
@@ -287,6 +292,7 @@ class Orchestrator:
                 subs.append(
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)
                 )
+            attached = [hook(session, self.vehicle) for hook in self.options.session_hooks]
             tick_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "tick"))
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))
             finish_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "finish"))
@@ -308,6 +314,8 @@ class Orchestrator:
             finally:
                 self.status.stop()
                 details = self._shutdown(stop_pub, finish_pub)
+                for thing in attached:
+                    thing.close()
             del subs
         if code == EXIT_RUNTIME:
             for name, child in self.children.items():

@@ -49,6 +49,12 @@ class Invalid(ValueError):
         self.reason = reason
         self.message = message
 
+    def within(self, prefix: str) -> Invalid:
+        """The same error seen from the parent whose path is ``prefix``."""
+        rel = self.path
+        path = prefix if not rel else prefix + ("" if rel.startswith("[") else ".") + rel
+        return Invalid(path, self.message, self.reason)
+
 
 class SchemaError(ValueError):
     """A schema uses a construct outside the supported subset."""
@@ -126,7 +132,10 @@ def _object(schema: dict, where: str) -> Check:
         for name, item in value.items():
             sub = properties.get(name)
             if sub is not None:
-                sub(item, _join(path, name))
+                try:
+                    sub(item, "")
+                except Invalid as error:
+                    raise error.within(_join(path, name)) from None
             elif closed:
                 raise Invalid(
                     _join(path, name), f"unknown key (expected one of {sorted(properties)})"
@@ -149,7 +158,10 @@ def _array(schema: dict, where: str) -> Check:
             raise Invalid(path, f"expected {bound} items, got {n}", "range")
         if items is not None:
             for i, item in enumerate(value):
-                items(item, f"{path}[{i}]")
+                try:
+                    items(item, "")
+                except Invalid as error:
+                    raise error.within(f"{path}[{i}]") from None
 
     return check_array
 

@@ -54,8 +54,12 @@ def run(
                     out.append(binding.stats(t_ns, stats_period / NS))
                 for topic, data, seq in out:
                     messages += 1
-                    for reader in readers.get(topic, ()):
-                        reader.receive(topic, data)
+                    targets = readers.get(topic)
+                    if targets:
+                        message = targets[0].receive(topic, data)
+                        for reader in targets[1:]:
+                            if message is not None:
+                                reader.accept(topic, message)
                     if recorder is not None:
                         t_abs = epoch_ns + t_ns
                         recorder.write(

@@ -52,7 +52,9 @@ def test_noiseless_waypoints_visit_every_ball(name: str, tmp_path: Path) -> None
 def test_noisy_positioning_with_current_holds_station(tmp_path: Path) -> None:
     f = run_recorded("positioning_current", tmp_path)
     assert f["mean_distance_last100"] < 1.0
-    print(f"positioning_current: mean distance over the last 100 s {f['mean_distance_last100']:.3f} m")
+    print(
+        f"positioning_current: mean distance over the last 100 s {f['mean_distance_last100']:.3f} m"
+    )
 
 
 @pytest.mark.slow

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 DEMO = REPO / "configs" / "demo.yaml"
 EPOCH_NS = 1000
 """A fixed ``--epoch-ns`` so that stamps (and so payload bytes) are comparable between runs."""
