@@ -82,8 +82,13 @@ def node_of_token(key: str) -> str:
 
 
 def clock(vehicle: str, what: str) -> str:
-    """Clock plumbing: ``tick``, ``info`` (queryable), ``stop``."""
+    """Clock plumbing: ``info`` (queryable), ``stop``, ``finish``, ``request``."""
     return f"{ROOT}/{vehicle}/@clock/{what}"
+
+
+def tick(vehicle: str, name: str) -> str:
+    """Lockstep ticks for node ``name``: only nodes due at a tick are sent it."""
+    return f"{ROOT}/{vehicle}/@clock/tick/{name}"
 
 
 def ack(vehicle: str, name: str) -> str:

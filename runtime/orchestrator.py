@@ -195,12 +195,16 @@ class Orchestrator:
         )
 
     # --- clocks ---
-    def _lockstep(self, tick_pub: zenoh.Publisher) -> tuple[int, str, float]:
+    def _lockstep(self, session: zenoh.Session) -> tuple[int, str, float]:
         stack = self.stack
         periods = {name: node.period_ns for name, node in stack.nodes.items()}
         base = stack.base_period_ns()
         end_ns = round(self.options.duration * NS) if self.options.duration else None
         step_timeout = stack.config["clock"]["step_timeout"]
+        ticks = {
+            name: transport.reliable_publisher(session, keys.tick(self.vehicle, name))
+            for name in stack.nodes
+        }
         expect: dict[str, int] = {}
         k = 0
         t = 0
@@ -214,7 +218,9 @@ class Orchestrator:
             k += 1
             if not due:
                 continue
-            tick_pub.put(json.dumps({"k": k, "t": t, "expect": expect}, separators=(",", ":")))
+            tick = json.dumps({"k": k, "t": t, "expect": expect}, separators=(",", ":"))
+            for name in due:
+                ticks[name].put(tick)
             self.status.sim_time = t / NS
             stop = None
             waited = 0.0
@@ -293,7 +299,6 @@ class Orchestrator:
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)
                 )
             attached = [hook(session, self.vehicle) for hook in self.options.session_hooks]
-            tick_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "tick"))
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))
             finish_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "finish"))
             connect = self.options.connect or transport.connect_endpoints(zsec)
@@ -306,7 +311,7 @@ class Orchestrator:
                 elif self.satellite:
                     code, reason, t_end = self._satellite()
                 elif self.mode == "lockstep":
-                    code, reason, t_end = self._lockstep(tick_pub)
+                    code, reason, t_end = self._lockstep(session)
                 else:
                     code, reason, t_end = self._realtime()
                 if code == EXIT_INTERRUPTED:

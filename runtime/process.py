@@ -69,7 +69,7 @@ class NodeProcess:
         self._ack = transport.reliable_publisher(session, keys.ack(self.vehicle, name))
         self._ticks: queue.SimpleQueue = queue.SimpleQueue()
         self._control = [
-            session.declare_subscriber(keys.clock(self.vehicle, "tick"), self._on_tick),
+            session.declare_subscriber(keys.tick(self.vehicle, name), self._on_tick),
             session.declare_subscriber(keys.clock(self.vehicle, "stop"), self._on_stop),
         ]
         self._request = transport.reliable_publisher(session, keys.clock(self.vehicle, "request"))

@@ -93,7 +93,7 @@ class Recorder:
         self.types = topic_types(stack)
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.unparsed = 0
-        self.t_tick = 0
+        self.latest = int(info["epoch_ns"])
         self.lockstep = info["mode"] == "lockstep"
         self.warp = float(info.get("warp") or 1.0)
         self.epoch = int(info["epoch_ns"])
@@ -103,21 +103,23 @@ class Recorder:
         self._writer.start()
         self._subs = [
             session.declare_subscriber(keys.all_data(self.vehicle), self._on_data),
-            session.declare_subscriber(keys.clock(self.vehicle, "tick"), self._on_tick),
             session.declare_subscriber(keys.clock(self.vehicle, "finish"), self._on_finish),
         ]
         self._ack = transport.reliable_publisher(session, keys.ack(self.vehicle, RECORDER))
         self._token = session.liveliness().declare_token(keys.node_token(self.vehicle, RECORDER))
 
     def now(self) -> int:
-        """Receive time in the run's clock domain [ns]."""
+        """Receive time in the run's clock domain [ns]. In lockstep the run time is the latest
+        stamp seen: every message of tick k is stamped t_k and arrives during tick k."""
         if self.lockstep:
-            return self.epoch + self.t_tick
+            return self.latest
         return self.epoch + int((time.time_ns() - self.epoch) * self.warp)
 
     def _on_data(self, sample: zenoh.Sample) -> None:
         extra = sample.attachment
         header = parse_attachment(extra.to_bytes() if extra is not None else None)
+        if header is not None and header[0] > self.latest:
+            self.latest = header[0]
         self.queue.put((str(sample.key_expr), sample.payload.to_bytes(), self.now(), header))
 
     def start(self, info: dict) -> None:
@@ -125,9 +127,6 @@ class Recorder:
         self.info = info
         self.epoch = int(info["epoch_ns"])
         self.queue.put(("@meta", json.dumps(info).encode(), 0, None))
-
-    def _on_tick(self, sample: zenoh.Sample) -> None:
-        self.t_tick = json.loads(sample.payload.to_bytes())["t"]
 
     def _on_finish(self, sample: zenoh.Sample) -> None:
         self.queue.put(("@finish", sample.payload.to_bytes(), 0, None))
@@ -164,8 +163,6 @@ class Recorder:
                 self.unparsed += 1
                 log_.write(topic, None, data, t_recv, t_recv, 0)
             else:
-                if self.lockstep:  # data of tick k can overtake the tick message itself
-                    t_recv = max(t_recv, header[0])
                 log_.write(topic, types.get(topic), data, t_recv, header[0], header[1])
             if expect is not None and self._caught_up(expect):
                 break
