@@ -46,6 +46,8 @@ class Sensors(Node):
     """Position fix, heading (wrapped to [-pi, pi] as a compass gives it), water-relative
     velocity and yaw rate, each with its own noise chain and its own seeded generator."""
 
+    ORIGIN = True
+
     PARAMS = {
         "type": "object",
         "properties": {

@@ -17,7 +17,7 @@ import numpy as np
 
 from runtime import keys
 from runtime.codec import Registry, Reject, stamp_ns
-from runtime.node import Node
+from runtime.node import NS, Node
 
 BURST_S = 1.0
 """Rejects on one topic within this many seconds of the last report are summarised, not logged."""
@@ -66,19 +66,26 @@ class RejectCounter:
 
 
 class InputBuffer:
-    """Messages of one topic in arrival order; gives the latest stamped strictly before t."""
+    """Messages of one topic in arrival order; gives the latest stamped strictly before t.
+
+    Each message keeps its ``origin``: the stamp of the freshest sensor sample behind it, so
+    that a node can tell how old the data behind its outputs is.
+    """
 
     def __init__(self) -> None:
-        self._queue: deque[tuple[int, dict]] = deque()
+        self._queue: deque[tuple[int, dict, int]] = deque()
         self.last_seq = -1
+        self.origin: int | None = None
+        """Origin of the message the last ``latest_before`` returned."""
 
-    def push(self, message: dict) -> None:
+    def push(self, message: dict, origin: int | None = None) -> None:
         stamp = stamp_ns(message)
+        entry = (stamp, message, stamp if origin is None else origin)
         queue = self._queue
         if not queue or stamp >= queue[-1][0]:
-            queue.append((stamp, message))
+            queue.append(entry)
         else:  # out of stamp order (e.g. a foreign, future-stamped message): keep it sorted
-            queue.insert(bisect.bisect_right([s for s, _ in queue], stamp), (stamp, message))
+            queue.insert(bisect.bisect_right([e[0] for e in queue], stamp), entry)
         self.last_seq = max(self.last_seq, message["seq"])
 
     def latest_before(self, t_ns: int) -> dict | None:
@@ -87,7 +94,9 @@ class InputBuffer:
         while len(queue) > 1 and queue[1][0] < t_ns:
             queue.popleft()
         if queue and queue[0][0] < t_ns:
+            self.origin = queue[0][2]
             return queue[0][1]
+        self.origin = None
         return None
 
 
@@ -111,6 +120,9 @@ class Binding:
         self.overruns = 0
         self.stats_topic = keys.stats(node.name)
         self._lateness: list[float] = []
+        self._ages: list[float] = []
+        self.origin = 0
+        """Origin of the outputs of the last step (see InputBuffer)."""
         self._durations: list[float] = []
         self._window_steps = 0
         self._next_stats_ns = 0
@@ -128,7 +140,7 @@ class Binding:
     def is_due(self, t_rel_ns: int) -> bool:
         return t_rel_ns % self.period_ns == 0
 
-    def receive(self, topic: str, data: bytes) -> dict | None:
+    def receive(self, topic: str, data: bytes, origin: int | None = None) -> dict | None:
         """Decode and buffer one input message; a bad one is counted and dropped."""
         type_name = self.types.get(topic)
         if type_name is None:
@@ -138,13 +150,13 @@ class Binding:
             with self.lock:
                 self.rejects.add(topic, message)
             return None
-        self.accept(topic, message)
+        self.accept(topic, message, origin)
         return message
 
-    def accept(self, topic: str, message: dict) -> None:
+    def accept(self, topic: str, message: dict, origin: int | None = None) -> None:
         """Buffer an input message that is already decoded and valid (read-only for the node)."""
         with self.lock:
-            self.buffers[topic].push(message)
+            self.buffers[topic].push(message, origin)
             self.lock.notify_all()
 
     def wait_for(self, expect: dict[str, int], timeout: float) -> list[str]:
@@ -167,13 +179,18 @@ class Binding:
         t_abs = self.epoch_ns + t_rel_ns
         with self.lock:
             inputs = {topic: buf.latest_before(t_abs) for topic, buf in self.buffers.items()}
+            origins = [buf.origin for buf in self.buffers.values() if buf.origin is not None]
         started = time.perf_counter()
         outputs = self.node.step(t_rel_ns / 1e9, inputs)
+        self.origin = t_abs if self.node.ORIGIN or not origins else max(origins)
         encoded = self._encode(outputs, t_abs)
+        duration = time.perf_counter() - started
         self.steps += 1
         self._window_steps += 1
         self._lateness.append(lateness_s)
-        self._durations.append(time.perf_counter() - started)
+        self._durations.append(duration)
+        if origins:
+            self._ages.append((t_abs - self.origin) / NS + lateness_s + duration)
         return encoded
 
     def _encode(self, outputs: dict[str, dict], t_abs: int) -> list[Outgoing]:
@@ -206,6 +223,7 @@ class Binding:
         """Encode this node's statistics for the last window and start a new one."""
         late = np.asarray(self._lateness or [0.0])
         dur = np.asarray(self._durations or [0.0])
+        ages = np.asarray(self._ages or [0.0])
         payload = {
             "node": self.node.name,
             "clock": self.clock,
@@ -216,12 +234,15 @@ class Binding:
             "jitter_p99_s": float(np.percentile(late, 99)),
             "jitter_max_s": float(late.max()),
             "step_p99_s": float(np.percentile(dur, 99)),
+            "age_p50_s": float(np.percentile(ages, 50)),
+            "age_p99_s": float(np.percentile(ages, 99)),
             "overruns": self.overruns,
             "rejects": self.rejects.total,
             "reject_detail": self.rejects.detail()[:256],
         }
         self._lateness.clear()
         self._durations.clear()
+        self._ages.clear()
         self._window_steps = 0
         seq = self.seq.setdefault(self.stats_topic, 0)
         self.seq[self.stats_topic] = seq + 1

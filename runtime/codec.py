@@ -156,19 +156,20 @@ class Registry:
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
 
 
-def attachment(t_ns: int, seq: int) -> bytes:
-    """The transport attachment of every message: ``<stamp ns>:<seq>``."""
-    return b"%d:%d" % (t_ns, seq)
+def attachment(t_ns: int, seq: int, origin: int) -> bytes:
+    """The transport attachment of every message: ``<stamp ns>:<seq>:<origin ns>``."""
+    return b"%d:%d:%d" % (t_ns, seq, origin)
 
 
-def parse_attachment(data: bytes | None) -> tuple[int, int] | None:
-    """(stamp [ns], seq) from an attachment, or None when absent or malformed."""
+def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
+    """(stamp [ns], seq, origin [ns]) from an attachment, or None when absent or malformed."""
     if not data:
         return None
-    stamp, sep, seq = data.partition(b":")
-    if not sep or not stamp.isdigit() or not seq.isdigit():
+    parts = data.split(b":")
+    if len(parts) != 3 or not all(p.isdigit() for p in parts):
         return None
-    return int(stamp), int(seq)
+    stamp, seq, origin = (int(p) for p in parts)
+    return stamp, seq, origin
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:

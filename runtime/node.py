@@ -67,6 +67,9 @@ class Node:
     """
 
     PARAMS: ClassVar[dict] = {"type": "object", "properties": {}}
+    ORIGIN: ClassVar[bool] = False
+    """True for nodes whose outputs start a data path (sensors): the age of the data behind
+    any later output is measured from their stamps."""
     STACK_SCHEMA: ClassVar[dict[str, dict]] = {}
 
     def __init__(self, spec: NodeSpec) -> None:

@@ -21,7 +21,7 @@ import zenoh
 
 from runtime import keys, transport
 from runtime.binding import Binding, Outgoing
-from runtime.codec import Registry, attachment
+from runtime.codec import Registry, attachment, parse_attachment
 from runtime.config import Stack
 from runtime.executors import EXIT_OK, EXIT_RUNTIME
 from runtime.node import NS
@@ -79,7 +79,9 @@ class NodeProcess:
         receive = self.binding.receive
 
         def callback(sample: zenoh.Sample) -> None:
-            receive(topic, sample.payload.to_bytes())
+            extra = sample.attachment
+            header = parse_attachment(extra.to_bytes() if extra is not None else None)
+            receive(topic, sample.payload.to_bytes(), header[2] if header else None)
 
         return callback
 
@@ -91,8 +93,9 @@ class NodeProcess:
         self._ticks.put(None)
 
     def _publish(self, outputs: list[Outgoing], t_abs: int) -> None:
+        origin = self.binding.origin
         for topic, data, seq in outputs:
-            self._publishers[topic].put(data, attachment=attachment(t_abs, seq))
+            self._publishers[topic].put(data, attachment=attachment(t_abs, seq, origin))
 
     def _step(self, t_rel: int, lateness: float = 0.0) -> None:
         out = self.binding.step(t_rel, lateness)

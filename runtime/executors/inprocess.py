@@ -56,10 +56,10 @@ def run(
                     messages += 1
                     targets = readers.get(topic)
                     if targets:
-                        message = targets[0].receive(topic, data)
+                        message = targets[0].receive(topic, data, binding.origin)
                         for reader in targets[1:]:
                             if message is not None:
-                                reader.accept(topic, message)
+                                reader.accept(topic, message, binding.origin)
                     if recorder is not None:
                         t_abs = epoch_ns + t_ns
                         recorder.write(
