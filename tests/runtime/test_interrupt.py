@@ -1,0 +1,42 @@
+"""Ctrl-C on ``hil up`` stops every node cleanly, finishes the recording and exits 130."""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from hil_testkit import DEMO, children_of, gone, listen, pick_port, read_mcap, run_hil_async
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_sigint_stops_cleanly_and_keeps_the_recording(tmp_path: Path, clock: str) -> None:
+    path = tmp_path / "interrupted.mcap"
+    up = run_hil_async(
+        "up",
+        str(DEMO),
+        "--clock",
+        clock,
+        "--duration",
+        "600",
+        "--record",
+        str(path),
+        "--set",
+        "nodes.sink.stop_after=500",
+        *listen(pick_port()),
+        cwd=tmp_path,
+    )
+    time.sleep(4.0)
+    children = list(children_of(up.pid))
+    assert len(children) == 4, children  # three nodes and the recorder
+    up.send_signal(signal.SIGINT)
+    out, err = up.communicate(timeout=60)
+    assert up.returncode == 130, out + err
+    assert "interrupted" in out
+    assert all(gone(pid) for pid in children)
+    rec = read_mcap(path)
+    raw = [m.sequence for m in rec.messages["signal/raw"]]
+    assert raw and raw == list(range(len(raw)))
+    assert rec.metadata["recording"]["missing_at_end"] == "{}"
