@@ -135,3 +135,15 @@ class Supervisor(Node):
     def summarize(cls, stack: Mapping[str, Any], mcap_path: Path) -> list[str]:
         """The mission summary of a recorded run (balls, final distance, heading, V^c)."""
         return summary_lines(mission_figures(stack, Path(mcap_path)))
+
+    @classmethod
+    def check_figures(cls, stack: Mapping[str, Any], mcap_path: Path) -> dict[str, Any]:
+        """The mission criteria for ``hil check`` (nodes/report.py), bounded by the spec."""
+        return mission_figures(stack, Path(mcap_path))
+
+    @classmethod
+    def check_plots(cls, stack: Mapping[str, Any], mcap_path: Path, folder: Path) -> list[Path]:
+        """The paper-style figures of ``hil check --plots`` (nodes/plots.py, needs matplotlib)."""
+        from nodes.plots import write_all
+
+        return write_all(stack, Path(mcap_path), Path(folder))

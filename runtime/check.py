@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -144,7 +145,7 @@ def read_run(path: Path, validate: bool = True) -> RunLog:
                         log.first_failure = log.first_failure or reject.detail[:120]
             elif isinstance(record, Metadata):
                 run.metadata[record.name] = dict(record.metadata)
-    except (McapError, EOFError, ValueError, KeyError, OSError) as error:
+    except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as error:
         run.truncated = f"{type(error).__name__}: {error}"[:160] or "truncated"
     run.hygiene = _hygiene(run)
     return run
@@ -163,7 +164,7 @@ def _hygiene(run: RunLog) -> dict[str, Any]:
     try:
         with open(run.path, "rb") as stream:
             summary = make_reader(stream).get_summary()
-    except (McapError, EOFError, ValueError, OSError):
+    except (McapError, EOFError, ValueError, OSError, struct.error):
         return out
     if summary is None:
         return out
@@ -189,7 +190,9 @@ def topic_figures(
 
     Periods, jitter and gaps are measured on ``basis``: ``log_time`` (arrival at the recorder)
     in real time, ``publish_time`` (the stamp) where the log time is only the recorder's view
-    of a simulated clock (lockstep, in-process).
+    of a simulated clock (lockstep, in-process). There, ``log_time - publish_time`` says how
+    many ticks the recorder's data lagged its clock subscription, not how long the transport
+    took, so it is reported as ``recorder_lag_p99_s`` and the latency figures stay empty.
     """
     n = len(log.log_time)
     recv = np.asarray(log.log_time, dtype=np.int64)
@@ -217,8 +220,11 @@ def topic_figures(
     if n == 0:
         return figures
     latency = (recv - pub) / NS
-    figures["latency_p50_s"] = _percentile(latency, 50)
-    figures["latency_p99_s"] = _percentile(latency, 99)
+    if basis == "log_time":
+        figures["latency_p50_s"] = _percentile(latency, 50)
+        figures["latency_p99_s"] = _percentile(latency, 99)
+    else:  # the log time is the recorder's last tick: its lag, not a transport latency
+        figures["recorder_lag_p99_s"] = _percentile(latency, 99)
     seq = np.asarray(log.sequence, dtype=np.int64)
     steps = np.diff(seq)
     figures["seq_gaps"] = int(np.sum(steps[steps > 1] - 1))

@@ -1,0 +1,2 @@
+# The noiseless twin: the same bounds.
+extends: waypoints_fast.yaml

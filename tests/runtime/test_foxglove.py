@@ -1,0 +1,213 @@
+"""Foxglove: our foxglove.* JSON Schemas match foxglove-sdk's own definitions, and the live
+WebSocket server of ``hil up --foxglove`` advertises and delivers every topic.
+
+The schema test walks the SDK's protobuf descriptors through ``google.protobuf``'s descriptor
+pool (not through runtime/foxglove_schemas.py's reading of the raw descriptor set), and holds
+the committed ``schemas/foxglove.*.json`` against them: names, nesting and kinds. The live test
+is a real ``websockets`` client that speaks the Foxglove WebSocket protocol.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import time
+
+import foxglove.messages
+import jsonschema
+import pytest
+import websockets
+from google.protobuf import descriptor_pb2, descriptor_pool
+from google.protobuf.descriptor import Descriptor, FieldDescriptor
+from hil_testkit import LiveHil, listen, pick_port
+
+from runtime.codec import builtin_schema_dir
+
+TYPES = sorted(p.stem.split(".", 1)[1] for p in builtin_schema_dir().glob("foxglove.*.json"))
+SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
+"""The protocol's original name, and the one foxglove-sdk 0.30 servers answer with."""
+
+_NUMBER = {FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT}
+_STRING = {FieldDescriptor.TYPE_STRING, FieldDescriptor.TYPE_BYTES}
+_TIME = {"google.protobuf.Timestamp", "google.protobuf.Duration"}
+
+
+def sdk_descriptor(type_name: str) -> Descriptor:
+    """The message descriptor of ``foxglove.<type_name>`` as foxglove-sdk ships it."""
+    schema = getattr(foxglove.messages, type_name).get_schema()
+    assert schema.encoding == "protobuf"
+    files = list(descriptor_pb2.FileDescriptorSet.FromString(schema.data).file)
+    pool = descriptor_pool.DescriptorPool()
+    while files:  # add each file once its dependencies are in the pool
+        for f in list(files):
+            if all(_has(pool, d) for d in f.dependency):
+                pool.Add(f)
+                files.remove(f)
+    return pool.FindMessageTypeByName(schema.name)
+
+
+def _has(pool: descriptor_pool.DescriptorPool, name: str) -> bool:
+    try:
+        pool.FindFileByName(name)
+        return True
+    except KeyError:
+        return False
+
+
+def _repeated(field: FieldDescriptor) -> bool:
+    flag = getattr(field, "is_repeated", None)
+    if flag is not None:
+        return bool(flag)
+    return field.label == FieldDescriptor.LABEL_REPEATED
+
+
+def assert_matches(desc: Descriptor, schema: dict, path: str) -> None:
+    """``schema`` is the JSON form of ``desc``: same field names, nesting and kinds."""
+    assert schema.get("type") == "object", path
+    props = schema.get("properties", {})
+    assert sorted(props) == sorted(f.name for f in desc.fields), path
+    for field in desc.fields:
+        where = f"{path}.{field.name}"
+        node = props[field.name]
+        if _repeated(field):
+            assert node.get("type") == "array", where
+            node = node["items"]
+        if field.type == FieldDescriptor.TYPE_MESSAGE and field.message_type.full_name in _TIME:
+            assert node["type"] == "object", where
+            assert sorted(node["properties"]) == ["nsec", "sec"], where
+            assert {v["type"] for v in node["properties"].values()} == {"integer"}, where
+        elif field.type == FieldDescriptor.TYPE_MESSAGE:
+            assert_matches(field.message_type, node, where)
+        elif field.type == FieldDescriptor.TYPE_ENUM:
+            assert node["type"] == "integer", where
+            assert sorted(node["enum"]) == sorted(v.number for v in field.enum_type.values), where
+        elif field.type in _NUMBER:
+            assert node["type"] == "number", where
+        elif field.type in _STRING:
+            assert node["type"] == "string", where
+        elif field.type == FieldDescriptor.TYPE_BOOL:
+            assert node["type"] == "boolean", where
+        else:
+            assert node["type"] == "integer", where
+
+
+def test_every_visualizer_type_has_a_schema() -> None:
+    assert set(TYPES) >= {"FrameTransform", "PoseInFrame", "SceneUpdate", "Log"}
+
+
+@pytest.mark.parametrize("type_name", TYPES)
+def test_foxglove_schemas_match_the_sdk_descriptors(type_name: str) -> None:
+    schema = json.loads((builtin_schema_dir() / f"foxglove.{type_name}.json").read_text())
+    assert schema["title"] == f"foxglove.{type_name}"
+    desc = sdk_descriptor(type_name)
+    assert desc.full_name == f"foxglove.{type_name}"
+    assert_matches(desc, schema, type_name)
+
+
+def test_the_comparison_catches_a_wrong_field() -> None:
+    schema = json.loads((builtin_schema_dir() / "foxglove.PoseInFrame.json").read_text())
+    schema["properties"]["pose"]["properties"]["position"]["properties"]["x"]["type"] = "string"
+    with pytest.raises(AssertionError, match=r"pose\.position\.x"):
+        assert_matches(sdk_descriptor("PoseInFrame"), schema, "PoseInFrame")
+
+
+async def watch(port: int, seconds: float) -> tuple[str, dict[int, dict], dict[int, list]]:
+    """Connect, subscribe to every advertised channel, and collect messages for ``seconds``."""
+    deadline = time.monotonic() + 60
+    while True:
+        try:
+            ws = await websockets.connect(
+                f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None
+            )
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.1)
+    channels: dict[int, dict] = {}
+    messages: dict[int, list] = {}
+    async with ws:
+        subprotocol = ws.subprotocol
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                frame = await asyncio.wait_for(ws.recv(), 0.5)
+            except TimeoutError:
+                continue
+            except websockets.ConnectionClosed:
+                break
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op["op"] == "advertise":
+                    subs = []
+                    for ch in op["channels"]:
+                        channels[ch["id"]] = ch
+                        subs.append({"id": ch["id"], "channelId": ch["id"]})
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif frame[0] == 0x01:  # message data: opcode, subscription id, log time, payload
+                sub_id, stamp = struct.unpack_from("<IQ", frame, 1)
+                messages.setdefault(sub_id, []).append((stamp, bytes(frame[13:])))
+    return subprotocol, channels, messages
+
+
+@pytest.mark.slow
+def test_live_server_advertises_and_delivers_every_topic(tmp_path) -> None:
+    port = pick_port()
+    up = LiveHil(
+        "up",
+        "waypoints_current",
+        "--duration",
+        "20",
+        "--no-record",
+        "--clock",
+        "warp=4",
+        "--status-period",
+        "100",
+        "--foxglove",
+        str(port),
+        *listen(pick_port()),
+        cwd=tmp_path,
+    )
+    try:
+        subprotocol, channels, messages = asyncio.run(watch(port, 12.0))
+        assert up.wait(120) == 0, up.text()
+    finally:
+        up.kill()
+    assert subprotocol in SUBPROTOCOLS
+    topics = {ch["topic"]: ch for ch in channels.values()}
+    for topic in ("nav/state", "thrusters/cmd", "control/debug", "viz/scene", "viz/pose"):
+        assert topic in topics, sorted(topics)
+    assert topics["viz/scene"]["schemaName"] == "foxglove.SceneUpdate"
+    assert topics["nav/state"]["schemaName"] == "auv.NavState"
+    silent = sorted(ch["topic"] for cid, ch in channels.items() if cid not in messages)
+    assert not silent, f"no message on {silent}"
+    for cid, ch in channels.items():
+        assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        schema = json.loads(ch["schema"])
+        stamp, payload = messages[cid][0]
+        message = json.loads(payload)
+        jsonschema.validate(message, schema)
+        assert stamp > 1_000_000_000 * 1_000_000_000  # the message's stamp, in wall-like time
+
+
+def test_layout_names_only_topics_and_fields_that_exist() -> None:
+    from runtime import config
+    from runtime.codec import Registry
+    from runtime.recorder import topic_types
+
+    root = builtin_schema_dir().parent
+    layout = json.loads((root / "configs" / "foxglove" / "auv-hil.json").read_text())
+    types = topic_types(config.load(root / "configs" / "waypoints_current.yaml"))
+    registry = Registry()
+    used: list[str] = []
+    for panel in layout["configById"].values():
+        used += [p["value"] for p in panel.get("paths", [])]
+        used += [panel[k] for k in ("topicPath", "topicToRender") if k in panel]
+        used += [f"{t}." for t in panel.get("topics", {})]
+    assert len(used) >= 12
+    for path in used:
+        topic, _, name = path.partition(".")
+        assert topic in types, path
+        if name:
+            assert name in registry.get(types[topic]).schema["properties"], path
