@@ -14,6 +14,7 @@ import sys
 import tempfile
 import time
 from importlib import resources
+from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,9 @@ from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, RunResult
 
 DEFAULT_SCENARIOS = ("waypoints_current", "demo")
 """``hil up`` with no argument runs the first of these that ships in configs/."""
+
+COMMAND_GROUP = "auv_hil.commands"
+"""Entry points that add subcommands: each is called with the subparsers to register on."""
 
 log = logging.getLogger("hil")
 
@@ -64,9 +68,12 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
     return out
 
 
-def load_stack(args: argparse.Namespace) -> Stack:
-    """The stack named by ``args.config`` with ``--seed``, ``--set`` and clock overrides."""
+def load_stack(args: argparse.Namespace, identity: str | None = None) -> Stack:
+    """The stack named by ``args.config`` with ``--seed``, ``--set`` and clock overrides;
+    ``identity`` is who this process logs in as when the stack has ``zenoh.credentials``."""
     overrides = parse_sets(getattr(args, "set", None) or [])
+    if identity is not None:
+        overrides["zenoh.identity"] = identity
     if getattr(args, "seed", None) is not None:
         overrides["seed"] = args.seed
     if getattr(args, "clock", None):
@@ -120,6 +127,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from runtime.mcap_log import McapLog
     from runtime.recorder import run_metadata
 
+    args.clock = "inprocess"
     stack = load_stack(args)
     duration = args.duration or stack.config["clock"].get("duration")
     if duration is None:
@@ -158,6 +166,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return result.code
 
 
+def foxglove_hook(stack: Stack, port: int):
+    """A session hook that serves every topic of ``stack`` to Foxglove on ``port``."""
+    from runtime.codec import Registry
+    from runtime.foxglove_bridge import FoxgloveBridge, stack_schemas
+    from runtime.recorder import topic_types
+
+    bridge = FoxgloveBridge(stack_schemas(topic_types(stack), Registry(stack.schema_dirs())), port)
+    print(f"Foxglove: open ws://127.0.0.1:{bridge.port}", file=sys.stderr, flush=True)
+
+    def attach(session, vehicle: str) -> FoxgloveBridge:
+        bridge.attach(session, vehicle)
+        return bridge
+
+    return attach
+
+
 def cmd_up(args: argparse.Namespace) -> int:
     from runtime.orchestrator import Orchestrator, UpOptions
 
@@ -177,6 +201,8 @@ def cmd_up(args: argparse.Namespace) -> int:
         status_period=args.status_period,
         log_dir=logs,
     )
+    if args.foxglove is not None:
+        options.session_hooks.append(foxglove_hook(stack, args.foxglove))
     orchestrator = Orchestrator(stack, options)
     stack_file = write_resolved(stack, logs)
     signal.signal(signal.SIGINT, lambda *_: orchestrator.interrupted.set())
@@ -189,14 +215,14 @@ def cmd_up(args: argparse.Namespace) -> int:
 def cmd_node(args: argparse.Namespace) -> int:
     from runtime.process import run_node
 
-    stack = load_stack(args)
+    stack = load_stack(args, identity=args.name)
     return run_node(stack, args.name, args.connect.split(",") if args.connect else None)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
-    from runtime.recorder import run_recorder
+    from runtime.recorder import RECORDER, run_recorder
 
-    stack = load_stack(args)
+    stack = load_stack(args, identity=RECORDER)
     return run_recorder(stack, Path(args.out), args.connect.split(",") if args.connect else None)
 
 
@@ -204,6 +230,31 @@ def cmd_check(args: argparse.Namespace) -> int:
     from runtime.check import run_cli
 
     return run_cli(Path(args.run), args.spec, args.plots, args.json)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from runtime.replay import ReplayOptions, run
+
+    def names(value: str | None) -> list[str]:
+        return [n for n in (value or "").split(",") if n]
+
+    options = ReplayOptions(
+        rate=args.rate,
+        topics=args.topics or None,
+        exclude=args.exclude or [],
+        start=args.start,
+        end=args.end,
+        loop=args.loop,
+        connect=names(args.connect) or None,
+        listen=names(args.listen) or None,
+        serve_clock=not args.no_clock,
+        wait_for=names(args.wait_for),
+        discover=args.discover,
+        lead=args.lead,
+        foxglove=args.foxglove,
+        progress=sys.stderr.isatty() and not args.quiet,
+    )
+    return run(Path(args.run), options)
 
 
 def _tool_session(args: argparse.Namespace):
@@ -278,6 +329,46 @@ def cmd_echo(args: argparse.Namespace) -> int:
     return 0 if shown else 1
 
 
+FAULT_TYPES = ("off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent")
+"""The fault types of ``hil fault`` (PX4's failure-injection set; see nodes/faults.py)."""
+
+
+def cmd_fault(args: argparse.Namespace) -> int:
+    """Ask the running orchestrator to inject a fault into node ``args.node``."""
+    from runtime import keys
+
+    fault: dict[str, Any] = {"type": args.type, "target": args.target}
+    for name in ("start", "duration", "offset", "scale", "divisor", "latency", "jitter", "p"):
+        if getattr(args, name) is not None:
+            fault[name] = getattr(args, name)
+    if args.garbage:
+        fault["garbage"] = args.garbage
+    vehicle = args.vehicle
+    if args.config:
+        vehicle = config_mod.load(find_config(args.config)).vehicle
+    request = json.dumps({"node": args.node, "fault": fault})
+    with _tool_session(args) as session:
+        for reply in session.get(keys.fault_request(vehicle), payload=request, timeout=5.0):
+            if reply.ok is None:
+                continue
+            answer = json.loads(reply.ok.payload.to_bytes())
+            print(("accepted: " if answer["ok"] else "refused: ") + answer["reason"])
+            return 0 if answer["ok"] else 1
+    print(f"no orchestrator answered on {keys.fault_request(vehicle)}", file=sys.stderr)
+    return 1
+
+
+def foxglove_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--foxglove",
+        nargs="?",
+        type=int,
+        const=8765,
+        metavar="PORT",
+        help="serve the Foxglove WebSocket protocol on 127.0.0.1 (default port 8765)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
@@ -324,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--listen", metavar="ENDPOINTS", help="router endpoints (default zenoh.listen)")
     p.add_argument("--status-period", type=float, default=1.0, help="status refresh [s]")
+    foxglove_arg(p)
     p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("node", help="run one node of a stack by hand")
@@ -350,6 +442,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_check)
 
+    p = sub.add_parser("replay", help="republish a recorded run onto Zenoh")
+    p.add_argument("run", help="the run's MCAP file")
+    p.add_argument(
+        "--rate", type=float, default=1.0, help="speed factor (default 1; 0 = as fast as possible)"
+    )
+    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
+    p.add_argument("--exclude", nargs="+", metavar="TOPIC", help="never replay these topics")
+    p.add_argument("--start", type=float, help="from this run time [s]")
+    p.add_argument("--end", type=float, help="up to this run time [s]")
+    p.add_argument("--loop", action="store_true", help="start over at the end")
+    p.add_argument("--connect", metavar="ENDPOINTS", help="join this router instead of being one")
+    p.add_argument("--listen", metavar="ENDPOINTS", help="router endpoints (default: recorded)")
+    p.add_argument("--no-clock", action="store_true", help="do not serve @clock/info")
+    p.add_argument("--wait-for", metavar="NAMES", help="wait for these live nodes before starting")
+    p.add_argument("--discover", type=float, default=1.0, help="look for live nodes this long [s]")
+    p.add_argument(
+        "--lead", type=float, default=0.5, help="publish this far ahead of the clock [s]"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    foxglove_arg(p)
+    p.set_defaults(func=cmd_replay)
+
     for name, helptext in (
         ("topics", "list live keys with rate and last stamp"),
         ("echo", "print messages of a key as JSON"),
@@ -367,6 +481,30 @@ def build_parser() -> argparse.ArgumentParser:
             "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
         )
         p.set_defaults(func=cmd_topics if name == "topics" else cmd_echo)
+    p = sub.add_parser("fault", help="inject a fault into a running stack (nodes/faults.py)")
+    p.add_argument("node", help="node name, e.g. sensors or thrusters")
+    p.add_argument("type", choices=FAULT_TYPES, help="fault type")
+    p.add_argument(
+        "--target", required=True, help="sensor name (position, ...) or thruster left/right/both"
+    )
+    p.add_argument("--start", type=float, help="run time it begins [s] (default: now)")
+    p.add_argument("--duration", type=float, help="how long [s] (default: to the end)")
+    p.add_argument("--offset", type=float, help="wrong: added to the value")
+    p.add_argument("--scale", type=float, help="wrong: factor on the value")
+    p.add_argument("--divisor", type=int, help="slow: rate divided by this")
+    p.add_argument("--latency", type=float, help="delayed: latency [s]")
+    p.add_argument("--jitter", type=float, help="delayed: extra random latency up to this [s]")
+    p.add_argument("--p", type=float, help="intermittent: probability a sample is lost")
+    p.add_argument("--garbage", choices=("bytes", "types"), help="garbage: what goes out")
+    p.add_argument("--vehicle", default="sirene", help="vehicle id (or take it from --config)")
+    p.add_argument("--config", help="take endpoints and vehicle from this stack")
+    p.add_argument(
+        "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
+    )
+    p.set_defaults(func=cmd_fault)
+
+    for ep in entry_points(group=COMMAND_GROUP):
+        ep.load()(sub)
     return parser
 
 

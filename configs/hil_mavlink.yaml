@@ -1,0 +1,19 @@
+# The paper's way-point mission (Fig. 9-14, U_d 0.5 m/s, Vc 0.2 m/s at pi/4) with the thruster
+# bridge in place of the emulator: an ArduSub autopilot (e.g. a BlueROV2) over MAVLink, one RC
+# channel per thruster passed through to its motor output (SERVO1_FUNCTION = 51 (RCIN1),
+# SERVO2_FUNCTION = 52 (RCIN2), SYSID_MYGCS = 255); see docs/thruster-protocol.md. The
+# autopilot (or mavproxy) sends to this machine's UDP port 14550, as it would to a ground station.
+extends: waypoints_current.yaml
+name: hil_mavlink
+description: "Way-points with current, thrusters on an ArduSub autopilot over MAVLink (real time)"
+clock: {mode: realtime}
+nodes:
+  thrusters:
+    backend: mavlink
+    mavlink:
+      connection: "udpin:0.0.0.0:14550"
+      target_system: 1
+      channels: [1, 2]
+      servo_outputs: [1, 2]
+    left: &t200 {map: t200, scale: 30.0, dead_band: 5.0}
+    right: *t200

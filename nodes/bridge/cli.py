@@ -1,0 +1,120 @@
+"""The bridge's ``hil`` subcommands: ``arm``, ``estop`` and ``device-emulator``.
+
+They reach ``hil`` through the ``auv_hil.commands`` entry point (runtime/ never imports
+nodes/). ``hil arm`` and ``hil estop`` publish one message and repeat it until
+``bridge/status`` confirms, so a lost sample or a bridge that is still starting is no problem;
+they exit 0 once confirmed, 1 with the bridge's reason otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import getpass
+import json
+import queue
+import socket
+import sys
+import time
+from typing import Any
+
+REPEAT_S = 0.25
+"""Time between repeats of an unconfirmed arm or e-stop message [s]."""
+
+
+def add_parsers(subparsers: Any) -> None:
+    """Register the bridge's subcommands on ``hil``'s subparsers."""
+    from nodes.bridge import device_emulator
+
+    for name, helptext in (
+        ("arm", "arm the thruster bridge (or --disarm) and wait until it confirms"),
+        ("estop", "engage the e-stop (or --release) and wait until the bridge confirms"),
+    ):
+        p = subparsers.add_parser(name, help=helptext)
+        p.add_argument("config", nargs="?", help="take vehicle id and endpoints from this stack")
+        if name == "arm":
+            p.add_argument("--disarm", action="store_true", help="disarm instead")
+        else:
+            p.add_argument("--release", action="store_true", help="release the e-stop")
+            p.add_argument("--reason", default="", help="why (logged by the bridge)")
+        p.add_argument("--vehicle", help="vehicle id (default: the stack's, or sirene)")
+        p.add_argument(
+            "--connect", metavar="ENDPOINTS", help="router endpoints (default: the stack's)"
+        )
+        p.add_argument("--timeout", type=float, default=5.0, help="give up after S seconds")
+        p.set_defaults(func=cmd_arm if name == "arm" else cmd_estop)
+    device_emulator.add_parser(subparsers)
+
+
+def _source() -> str:
+    return f"{getpass.getuser()}@{socket.gethostname()}"[:80]
+
+
+def _target(args: argparse.Namespace) -> tuple[dict, str]:
+    from runtime import cli
+    from runtime import config as config_mod
+
+    zenoh_section: dict = {"listen": ["tcp/127.0.0.1:7447"]}
+    vehicle = "sirene"
+    if args.config:
+        stack = config_mod.load(cli.find_config(args.config))
+        zenoh_section, vehicle = stack.config["zenoh"], stack.vehicle
+    return zenoh_section, args.vehicle or vehicle
+
+
+def publish_until(
+    args: argparse.Namespace, topic: str, type_name: str, payload: dict, confirmed: Any
+) -> int:
+    """Publish ``payload`` on ``topic`` every REPEAT_S until ``confirmed(status)`` is true for a
+    ``bridge/status`` message, or ``args.timeout`` passes. Tools may read wall time: the stamp
+    is the wall clock, which is the run clock of a real-time run."""
+    from runtime import keys, transport
+    from runtime.codec import Registry
+
+    zenoh_section, vehicle = _target(args)
+    registry = Registry()
+    statuses: queue.SimpleQueue = queue.SimpleQueue()
+    last: dict | None = None
+    with transport.client(zenoh_section, args.connect.split(",") if args.connect else None) as s:
+        sub = s.declare_subscriber(
+            keys.data(vehicle, "bridge/status"), lambda x: statuses.put(x.payload.to_bytes())
+        )
+        pub = transport.reliable_publisher(s, keys.data(vehicle, topic))
+        deadline = time.monotonic() + args.timeout
+        seq = 0
+        while time.monotonic() < deadline:
+            pub.put(registry.encode(type_name, payload, time.time_ns(), seq))
+            seq += 1
+            repeat = time.monotonic() + REPEAT_S
+            while time.monotonic() < repeat:
+                try:
+                    last = json.loads(statuses.get(timeout=max(0.0, repeat - time.monotonic())))
+                except queue.Empty:
+                    break
+                if confirmed(last):
+                    print(f"{topic}: confirmed: {last['state']} ({last['reason']})")
+                    del sub
+                    return 0
+        del sub
+    why = f"{last['state']}: {last['reason']}" if last else "no bridge/status heard"
+    print(f"{topic}: not confirmed within {args.timeout:g} s ({why})", file=sys.stderr)
+    return 1
+
+
+def cmd_arm(args: argparse.Namespace) -> int:
+    arm = not args.disarm
+    payload = {"arm": arm, "source": _source()}
+
+    def confirmed(status: dict) -> bool:
+        return status["state"] == "armed" if arm else not status["armed"]
+
+    return publish_until(args, "safety/arm", "auv.ArmCommand", payload, confirmed)
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    engaged = not args.release
+    payload = {"engaged": engaged, "source": _source(), "reason": args.reason}
+
+    def confirmed(status: dict) -> bool:
+        return status["estop"] == engaged
+
+    return publish_until(args, "safety/estop", "auv.EStop", payload, confirmed)
