@@ -1,12 +1,25 @@
-"""Sensor emulation: sample the true state at each sensor's rate and corrupt it with noise."""
+"""Sensor emulation: sample the true state at each sensor's rate and corrupt it with noise.
+
+Faults (nodes/faults.py) come after the noise chain: from the stack file
+(``nodes.sensors.<sensor>.faults: [{type: stuck, start: 10, duration: 5}, ...]``) and at run
+time from ``faults/inject/<node>`` (``hil fault sensors TYPE --target <sensor>``). Every start,
+end and refusal is published on ``faults/events/<node>``; ``garbage`` publishes bad bytes on the
+sensor's own topic.
+"""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 
 from nodes.common import number, rate, wrap
+from nodes.faults import Fault, FaultSet, Garbage, faults_schema
 from nodes.math.noise import make_noise
+from runtime import keys
+from runtime.binding import Raw
 from runtime.node import Node, NodeSpec
+
+log = logging.getLogger("hil.sensors")
 
 SENSORS = {
     # name: (topic, type, fields of truth/state, default rate [Hz])
@@ -38,6 +51,7 @@ def _sensor_schema(default_rate: float) -> dict:
             "rate": rate(default_rate),
             "enabled": {"type": "boolean", "default": True},
             "noise": NOISE_SCHEMA,
+            "faults": faults_schema(),
         },
     }
 
@@ -61,6 +75,11 @@ class Sensors(Node):
         self.declare_rate(self.params["rate"])
         self.declare_input("truth/state", "auv.TruthState")
         self.channels = []
+        self.events_topic = keys.fault_events(self.name)
+        self.inject_topic = keys.fault_inject(self.name)
+        self.declare_output(self.events_topic, "hil.FaultEvent")
+        self.declare_input(self.inject_topic, "hil.FaultCommand")
+        configured = []
         for name, (topic, type_name, keys_, _) in SENSORS.items():
             cfg = self.params[name]
             if not cfg["enabled"]:
@@ -71,19 +90,46 @@ class Sensors(Node):
                     f"{name}.rate: {cfg['rate']} Hz is not a divisor of {self.rate} Hz"
                 )
             self.channels.append(
-                (topic, keys_, cfg["rate"], make_noise(cfg["noise"], self.rng(name)))
+                (name, topic, keys_, cfg["rate"], make_noise(cfg["noise"], self.rng(name)))
             )
+            configured += [Fault.from_config(f, name) for f in cfg["faults"]]
+        self.faults = FaultSet(self.name, configured, self.rng("faults"))
+        self.last_inject = -1
 
-    def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
+    def _inject(self, t: float, command: dict | None) -> None:
+        """Schedule a run-time fault request once (by seq); refuse an unknown sensor."""
+        if command is None or command["seq"] <= self.last_inject:
+            return
+        self.last_inject = command["seq"]
+        request = command["fault"]
+        sensors = [c[0] for c in self.channels]
+        if request["target"] not in sensors:
+            self.faults.refuse(t, request, f"no sensor {request['target']!r} (have {sensors})")
+            return
+        self.faults.add(Fault.from_config(request, request["target"], "runtime"))
+
+    def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict | Raw]:
+        self._inject(t, inputs.get(self.inject_topic))
+        out: dict[str, dict | Raw] = {}
+        events = self.faults.update(t)
+        for event in events:
+            log.warning("%s: fault %s %s on %s at t = %.3f s", self.name, event["fault"],
+                        event["event"], event["target"], t)  # fmt: skip
+        if events:
+            out[self.events_topic] = {"events": events}
         truth = inputs["truth/state"]
         if truth is None:
-            return {}
-        out = {}
-        for topic, fields_, rate_hz, noise in self.channels:
+            return out
+        for name, topic, fields_, rate_hz, noise in self.channels:
             if not self.due(t, rate_hz):
                 continue
             clean = tuple(wrap(truth[k]) if k == "psi" else truth[k] for k in fields_)
             sample = noise(clean)
-            if sample is not None:
+            if sample is None:
+                continue
+            sample = self.faults.apply(t, name, sample)
+            if isinstance(sample, Garbage):
+                out[topic] = Raw(self.faults.garbage(sample.kind, fields_))
+            elif isinstance(sample, tuple):
                 out[topic] = dict(zip(fields_, sample, strict=True))
         return out

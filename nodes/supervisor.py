@@ -10,6 +10,7 @@ from typing import Any
 from nodes.common import number, rate
 from nodes.math.switching import Switching
 from nodes.report import mission_figures, summary_lines
+from runtime import keys
 from runtime.node import Node, NodeSpec
 
 POINT = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
@@ -24,6 +25,16 @@ class Supervisor(Node):
     is older than ``stale`` seconds the state is ``failsafe`` and the target mode ``hold``,
     which makes the controller command zero thrust; the mission resumes from the same
     way-point when navigation is back.
+
+    Health: the nodes in ``watch`` (default: the stack's navigation and controller) are
+    tracked by liveliness through ``health/nodes``, which the orchestrator publishes in real
+    time, and the controller's output ``thrusters/cmd`` by staleness, ``stale_periods`` periods
+    of its configured rate. A watched node that is not alive in a fresh health report, or a
+    stale ``thrusters/cmd`` once it has been seen, is failsafe too, and ``mission/status`` says
+    which node and why. The mission resumes from the current way-point when every watched node
+    is alive again and its output fresh. Without health reports (in-process, lockstep, or the
+    orchestrator out of reach) liveliness is not judged, staleness still is. (The thrusters'
+    own watchdog zeroes thrust first when the controller dies.)
     """
 
     PARAMS = {
@@ -48,6 +59,16 @@ class Supervisor(Node):
             "stale": number(
                 "age of nav/state that triggers failsafe [s]", 0.5, exclusive_minimum=0
             ),
+            "stale_periods": number(
+                "age of thrusters/cmd that triggers failsafe [periods of the controller]",
+                10,
+                exclusive_minimum=0,
+            ),
+            "watch": {
+                "type": "array",
+                "items": {"type": "string"},
+                "description": "nodes whose loss is failsafe (default: navigation, controller)",
+            },
         },
     }
 
@@ -57,6 +78,19 @@ class Supervisor(Node):
         self.declare_input("nav/state", "auv.NavState")
         self.declare_output("mission/target", "auv.MissionTarget", rate=self.rate)
         self.declare_output("mission/status", "auv.MissionStatus", rate=self.rate)
+        nodes = spec.stack.get("nodes") or {}
+        kinds = {n: (c or {}).get("type", n) for n, c in nodes.items()}
+        default = [n for n, k in kinds.items() if k in ("navigation", "controller")]
+        self.watch = list(self.params.get("watch") or default)
+        self.controller = next((n for n, k in kinds.items() if k == "controller"), None)
+        self.cmd_stale = None
+        if self.controller is not None:
+            rate_hz = float((nodes[self.controller] or {}).get("rate", 25.0))
+            self.cmd_stale = self.params["stale_periods"] / rate_hz
+            self.declare_input("thrusters/cmd", "auv.ThrusterCmd")
+        self.declare_input(keys.HEALTH, "hil.NodeHealth")
+        self.health_stale = 1.0
+        """A health report older than this [s] is ignored (orchestrator out of reach)."""
         waypoints = self.params["waypoints"]
         self.switching = Switching.create(waypoints, self.params["epsilon"])
         self.reached: list[dict] = []
@@ -89,17 +123,34 @@ class Supervisor(Node):
         self.reason = reason
         self.request_stop(ok, reason)
 
+    def unhealthy(self, t: float, inputs: Mapping[str, dict | None]) -> str | None:
+        """Why a watched node counts as lost (liveliness, or its output stale), else None."""
+        health = inputs.get(keys.HEALTH)
+        if health is not None and t - self.stamp_time(health) <= self.health_stale:
+            for entry in health["nodes"]:
+                if entry["name"] in self.watch and not entry["alive"]:
+                    return f"{entry['name']} is down ({entry['state']}: {entry['reason']})"
+        cmd = inputs.get("thrusters/cmd")
+        stale = self.cmd_stale
+        if stale is not None and cmd is not None and t - self.stamp_time(cmd) > stale:
+            return f"{self.controller}: thrusters/cmd is stale"
+        return None
+
     def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
         nav = inputs["nav/state"]
         sw = self.switching
         last = sw.waypoints[-1]
         mode = "positioning" if sw.final else "transit"
         distance = 0.0
+        lost = None if self.state in ("complete", "aborted", "idle") else self.unhealthy(t, inputs)
         if self.state in ("complete", "aborted"):
             mode = "hold"
         elif nav is None or t - self.stamp_time(nav) > self.params["stale"]:
             if self.state != "idle":
-                self.state, self.reason = "failsafe", "nav/state is stale"
+                self.state, self.reason = "failsafe", lost or "nav/state is stale"
+            mode = "hold"
+        elif lost is not None:
+            self.state, self.reason = "failsafe", lost
             mode = "hold"
         else:
             p = (nav["x"], nav["y"])

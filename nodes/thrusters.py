@@ -32,6 +32,7 @@ from nodes.bridge.mavlink_backend import MAVLINK_SCHEMA
 from nodes.bridge.serial_backend import SERIAL_SCHEMA
 from nodes.bridge.thrustmap import MAP_SCHEMA
 from nodes.common import number, rate, vehicle_params
+from nodes.faults import THRUSTER_FAULTS, ThrusterFaults
 from nodes.math import thrusters as thr
 from runtime.config import parse_clock
 from runtime.node import Node, NodeSpec
@@ -87,6 +88,7 @@ class Thrusters(Node):
             "right": MAP_SCHEMA,
             "serial": SERIAL_SCHEMA,
             "mavlink": MAVLINK_SCHEMA,
+            "faults": THRUSTER_FAULTS,
         },
     }
 
@@ -131,6 +133,7 @@ class Thrusters(Node):
         self.command: list[float] = [0.0, 0.0]
         self.last_arm_ns: int | None = None
         self.last_status: tuple | None = None
+        self.faults = ThrusterFaults.declare(self)
 
     # --- safety ---
     def _disarm(self, t: float, reason: str) -> None:
@@ -225,7 +228,7 @@ class Thrusters(Node):
             self.command, saturated = [0.0, 0.0], [False, False]
         else:
             self.command, saturated = self._limit(list(cmd["thrust"]))
-        backend.set_thrust(t, self.command)
+        backend.set_thrust(t, self.faults.thrust(t, inputs, self.command))
         tel = backend.read_telemetry()
         tau_u, tau_r = thr.forces_to_tau(tel.thrust[0], tel.thrust[1], self.thruster)
         watchdog = bool(stale and cmd is not None)
@@ -250,7 +253,7 @@ class Thrusters(Node):
             self.last_status = key
             status["faults"] = list(status["faults"])
             out["bridge/status"] = status
-        return out
+        return self.faults.publish(out)
 
     def _status(self, tel: BackendTelemetry, estop: bool, watchdog: bool) -> dict:
         if estop:

@@ -2,6 +2,13 @@
 ``step``, encode and sequence outputs, count rejects and time the loop.
 
 Transport-free, so the in-process, lockstep and real-time executors share one behaviour.
+
+A node may return ``Raw(data)`` instead of a payload for one of its outputs: those bytes go on
+the wire as they are (attached and recorded like any message, but neither encoded nor
+checked). It exists for fault injection ("garbage" on the wire); receivers' decoders reject such
+a message, count it and keep going. A raw message takes no seq of its own: its attachment
+carries the seq the next real message will have, so the lockstep barrier, which counts the
+messages a reader decoded, never waits for one that no reader can decode.
 """
 
 from __future__ import annotations
@@ -26,6 +33,13 @@ log = logging.getLogger("hil.binding")
 
 Outgoing = tuple[str, bytes, int]
 """An encoded output: topic, payload bytes, seq."""
+
+
+@dataclass(frozen=True)
+class Raw:
+    """An output published as ``data``, unencoded and unchecked (see the module docstring)."""
+
+    data: bytes
 
 
 @dataclass
@@ -193,12 +207,15 @@ class Binding:
             self._ages.append((t_abs - self.origin) / NS + lateness_s + duration)
         return encoded
 
-    def _encode(self, outputs: dict[str, dict], t_abs: int) -> list[Outgoing]:
+    def _encode(self, outputs: dict[str, dict | Raw], t_abs: int) -> list[Outgoing]:
         encoded = []
         for topic, payload in (outputs or {}).items():
             type_name = self.out_types.get(topic)
             if type_name is None:
                 raise KeyError(f"{self.node.name}: step returned undeclared output {topic!r}")
+            if isinstance(payload, Raw):
+                encoded.append((topic, bytes(payload.data), self.seq[topic]))
+                continue
             try:
                 data = self.registry.encode(type_name, payload, t_abs, self.seq[topic])
             except ValueError as error:

@@ -1,5 +1,5 @@
 """The ``hil`` command: ``sim``, ``up``, ``node``, ``record``, ``check``, ``replay``, ``topics``,
-``echo``.
+``echo``, ``recover``.
 
 ``main()`` parses; each ``cmd_*`` function does the work and returns the exit code.
 """
@@ -232,6 +232,12 @@ def cmd_check(args: argparse.Namespace) -> int:
     return run_cli(Path(args.run), args.spec, args.plots, args.json)
 
 
+def cmd_recover(args: argparse.Namespace) -> int:
+    from runtime.recover import run_cli
+
+    return run_cli(Path(args.run), Path(args.out) if args.out else None)
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     from runtime.replay import ReplayOptions, run
 
@@ -370,7 +376,11 @@ def foxglove_arg(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="hil", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="hil",
+        description="Run, record, check and replay an AUV hardware-in-the-loop stack.",
+        epilog="Quick start: `hil up` runs the paper's way-point mission with current.",
+    )
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -441,6 +451,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", help="also write PNG figures to DIR")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("recover", help="rewrite a run file cut short into a complete one")
+    p.add_argument("run", help="the run's MCAP file (left as it is)")
+    p.add_argument("-o", "--out", help="output path (default: RUN.recovered.mcap beside it)")
+    p.set_defaults(func=cmd_recover)
 
     p = sub.add_parser("replay", help="republish a recorded run onto Zenoh")
     p.add_argument("run", help="the run's MCAP file")

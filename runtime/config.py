@@ -59,6 +59,9 @@ RUNTIME_SCHEMA: dict = {
                 "multicast_scouting": {"type": "boolean", "default": False},
                 "lease_ms": {"type": "integer", "minimum": 100, "default": 1000},
                 "config": {"type": "object", "additionalProperties": True, "default": {}},
+                "router": {"type": "object", "additionalProperties": True, "default": {}},
+                "credentials": {"type": "string"},
+                "identity": {"type": "string", "maxLength": 80},
             },
         },
         "record": {
@@ -77,10 +80,25 @@ RUNTIME_SCHEMA: dict = {
     "required": ["name", "nodes"],
 }
 
+ON_FAILURE = {
+    "type": "object",
+    "default": {},
+    "description": "what the orchestrator does when the node dies: ``abort`` (the default, "
+    "same as restart: 0) or restart up to ``restart`` times, waiting ``backoff`` seconds "
+    "before the first restart and ``factor`` times longer before each next one",
+    "properties": {
+        "restart": {"type": "integer", "minimum": 0, "maximum": 1000, "default": 0},
+        "backoff": {"type": "number", "minimum": 0, "maximum": 3600, "default": 1.0},
+        "factor": {"type": "number", "minimum": 1, "maximum": 100, "default": 2.0},
+        "backoff_max": {"type": "number", "exclusiveMinimum": 0, "default": 30.0},
+    },
+}
+
 _NODE_COMMON = {
     "type": {"type": "string"},
     "rate": {"type": "number", "exclusiveMinimum": 0},
     "enabled": {"type": "boolean", "default": True},
+    "on_failure": ON_FAILURE,
 }
 
 
@@ -290,6 +308,8 @@ def from_dict(
             section = raw["nodes"][name] = {}
         if not isinstance(section, dict):
             raise ConfigError(f"{where}: expected a mapping, got {section!r}")
+        if section.get("on_failure") == "abort":
+            section["on_failure"] = {"restart": 0}
         type_name = section.get("type", name)
         if not isinstance(type_name, str):
             raise ConfigError(f"{where}.type: expected a string, got {type_name!r}")
@@ -364,6 +384,8 @@ def _resolve_graph(stack: Stack) -> None:
     ports = stack.topics()
     for name, node in stack.nodes.items():
         for topic, port in node.inputs.items():
+            if keys.runtime_type(topic) is not None:
+                continue  # published by the orchestrator (health, fault requests)
             if topic not in ports:
                 stack.warnings.append(
                     f"nodes.{name}: input {topic!r} has no publisher in the stack"

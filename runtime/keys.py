@@ -99,3 +99,31 @@ def ack(vehicle: str, name: str) -> str:
 def acks(vehicle: str) -> str:
     """Key expression matching every lockstep acknowledgement."""
     return f"{ROOT}/{vehicle}/@clock/ack/*"
+
+
+HEALTH = "health/nodes"
+"""Data topic on which the orchestrator publishes every node's liveliness, deaths and restarts."""
+
+
+def fault_request(vehicle: str) -> str:
+    """Queryable of the orchestrator that takes run-time fault requests (``hil fault``)."""
+    return f"{ROOT}/{vehicle}/@fault"
+
+
+def fault_inject(name: str) -> str:
+    """Data topic on which the orchestrator hands node ``name`` an accepted fault request."""
+    return f"faults/inject/{name}"
+
+
+def fault_events(name: str) -> str:
+    """Data topic on which node ``name`` logs every fault it starts, ends or refuses."""
+    return f"faults/events/{name}"
+
+
+def runtime_type(topic: str) -> str | None:
+    """Message type of a data topic the runtime itself publishes (not a node), else None."""
+    if topic == HEALTH:
+        return "hil.NodeHealth"
+    if topic.startswith("faults/inject/"):
+        return "hil.FaultCommand"
+    return None

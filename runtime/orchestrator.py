@@ -3,7 +3,23 @@
 The orchestrator opens the router-mode Zenoh session that every process connects to, answers
 the ``@clock/info`` query (mode, epoch, warp), waits for every node's liveliness token, then
 either drives lockstep ticks or lets real-time nodes run on their deadlines. It stops cleanly
-on Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies.
+on Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies and its
+``on_failure`` policy says abort.
+
+Health: every node's liveliness token and process is watched. A death (process exit, or token
+gone) follows ``nodes.<name>.on_failure``: ``restart: 0`` (the default) ends the run as before;
+``restart: N`` restarts a node of this orchestrator up to N times, after ``backoff`` seconds,
+``factor`` times longer each time (at most ``backoff_max``); the new process rejoins the
+real-time schedule from the epoch. A node of another host (``--only`` on both sides) cannot be
+restarted from here: with ``restart: N`` its loss is tolerated N times and it is "back" when its
+token returns. In real time every death, restart and return is logged on stderr and published
+on ``health/nodes`` (``hil.NodeHealth``, also every ``HEALTH_PERIOD_S``), which the recorder
+keeps and the supervisor reads. Lockstep restarts nothing: a tick cannot complete without the
+dead node, so any death ends the run (and lockstep publishes no health topic, which keeps its
+stream equal to the in-process one).
+
+Faults: the ``@fault`` queryable takes ``hil fault`` requests, checks them against
+``hil.FaultCommand`` and hands them to the node on ``faults/inject/<node>`` (recorded).
 """
 
 from __future__ import annotations
@@ -24,6 +40,7 @@ from typing import Any
 import zenoh
 
 from runtime import keys, transport
+from runtime.codec import Registry, Reject, attachment
 from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
     EXIT_INTERRUPTED,
@@ -40,6 +57,65 @@ log = logging.getLogger("hil.up")
 
 START_MARGIN_S = 0.3
 """Real time: the epoch is set this far after every node is ready, so all start at t = 0."""
+
+HEALTH_PERIOD_S = 0.2
+"""Real time: ``health/nodes`` is published this often [s of wall time], and at every change."""
+
+
+@dataclass
+class NodeHealth:
+    """What the orchestrator knows of one node: state, counters and its ``on_failure`` policy."""
+
+    name: str
+    local: bool
+    restart: int = 0
+    backoff: float = 1.0
+    factor: float = 2.0
+    backoff_max: float = 30.0
+    state: str = "starting"
+    alive: bool = False
+    deaths: int = 0
+    restarts: int = 0
+    since: float = 0.0
+    reason: str = ""
+    restart_at: float | None = None
+    """Monotonic time [s] at which a dead local node is started again."""
+
+    @classmethod
+    def of(cls, name: str, section: dict, local: bool) -> NodeHealth:
+        policy = section.get("on_failure") or {}
+        return cls(
+            name,
+            local,
+            restart=int(policy.get("restart", 0)),
+            backoff=float(policy.get("backoff", 1.0)),
+            factor=float(policy.get("factor", 2.0)),
+            backoff_max=float(policy.get("backoff_max", 30.0)),
+        )
+
+    @property
+    def policy(self) -> str:
+        if not self.restart:
+            return "abort"
+        return f"restart {self.restart}, backoff {self.backoff:g} s x {self.factor:g}"
+
+    def delay(self) -> float:
+        """Back-off before the next restart [s]."""
+        return min(self.backoff * self.factor**self.restarts, self.backoff_max)
+
+    def entry(self) -> dict:
+        """This node's entry in ``health/nodes``."""
+        return {
+            "name": self.name,
+            "state": self.state,
+            "alive": self.alive,
+            "local": self.local,
+            "deaths": self.deaths,
+            "restarts": self.restarts,
+            "policy": self.policy,
+            "since": self.since,
+            "reason": self.reason[:200],
+        }
 
 
 @dataclass
@@ -97,6 +173,19 @@ class Orchestrator:
             self.expected.add(RECORDER)
         self.alive: set[str] = set()
         self.deaths: list[tuple[str, float]] = []
+        self.tokens: queue.SimpleQueue = queue.SimpleQueue()
+        self.health = {
+            name: NodeHealth.of(name, stack.config["nodes"][name], name in self.local)
+            for name in (self.local if self.satellite else stack.nodes)
+        }
+        self.registry = Registry(stack.schema_dirs())
+        self.seq: dict[str, int] = {}
+        self.faults: queue.SimpleQueue = queue.SimpleQueue()
+        self._health_pub: zenoh.Publisher | None = None
+        self._inject_pubs: dict[str, zenoh.Publisher] = {}
+        self.session: zenoh.Session | None = None
+        self._next_health = 0.0
+        self._argv: dict[str, list[str]] = {}
         self.children: dict[str, Child] = {}
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
@@ -124,10 +213,42 @@ class Orchestrator:
         if sample.kind == zenoh.SampleKind.PUT:
             self.alive.add(name)
             self.status.set_state(name, "alive")
+            self.tokens.put((name, True))
         else:
             self.alive.discard(name)
             self.deaths.append((name, time.monotonic()))
             self.status.set_state(name, "DEAD")
+            self.tokens.put((name, False))
+
+    def _on_fault(self, query: zenoh.Query) -> None:
+        """``hil fault``: check the request, queue it for the main loop, say what happened."""
+        try:
+            request = json.loads(query.payload.to_bytes() if query.payload else b"")
+            node = request["node"]
+            fault = dict(request["fault"])
+        except (ValueError, KeyError, TypeError, AttributeError):
+            query.reply(
+                keys.fault_request(self.vehicle), json.dumps({"ok": False, "reason": "bad request"})
+            )
+            return
+        reply = self._check_fault(node, fault)
+        if reply["ok"]:
+            self.faults.put((node, fault))
+        query.reply(keys.fault_request(self.vehicle), json.dumps(reply))
+
+    def _check_fault(self, node: str, fault: dict) -> dict:
+        if node not in self.stack.nodes:
+            return {"ok": False, "reason": f"no node {node!r} (have {sorted(self.stack.nodes)})"}
+        topic = keys.fault_inject(node)
+        if topic not in self.stack.nodes[node].inputs:
+            return {"ok": False, "reason": f"{node} takes no faults (it reads no {topic})"}
+        fault.setdefault("start", round(self._run_time(), 6))
+        data = self.registry.encode("hil.FaultCommand", {"node": node, "fault": fault}, 0, 0)
+        checked = self.registry.decode("hil.FaultCommand", data)
+        if isinstance(checked, Reject):
+            return {"ok": False, "reason": checked.detail}
+        return {"ok": True, "reason": f"{fault['type']} on {node}/{fault['target']} "
+                f"from t = {fault['start']:g} s", "fault": fault}  # fmt: skip
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
         self.acks.put((keys.node_of_token(str(sample.key_expr)), sample.payload.to_bytes()))
@@ -165,19 +286,144 @@ class Orchestrator:
         if self.record is not None:
             self._spawn(RECORDER, ["record", str(stack_file), "--out", str(self.record), *ep])
         for name in self.local:
-            self._spawn(name, ["node", name, "--config", str(stack_file), *ep])
+            self._argv[name] = ["node", name, "--config", str(stack_file), *ep]
+            self._spawn(name, self._argv[name])
 
     def _exited(self) -> list[Child]:
         return [c for c in self.children.values() if c.popen.poll() is not None]
 
+    # --- health ---
+    def _run_time(self) -> float:
+        """Run time now [s]: the current tick in lockstep, the scaled wall clock in real time."""
+        if self.mode == "lockstep" or not self.info["started"]:
+            return self.status.sim_time
+        return max(0.0, (time.time_ns() - self.info["epoch_wall_ns"]) * self.warp / NS)
+
     def _check_health(self) -> str | None:
-        """A reason to abort, or None when every expected process is alive."""
+        """Follow every death with its node's policy; a reason to abort, or None."""
+        now = time.monotonic()
+        while True:
+            try:
+                name, up = self.tokens.get_nowait()
+            except queue.Empty:
+                break
+            reason = self._token(name, up)
+            if reason:
+                return reason
         for child in self._exited():
-            return f"{child.name} exited with code {child.popen.returncode}"
-        if self.deaths:
-            name, _ = self.deaths[0]
-            return f"{name} lost (liveliness token gone)"
+            h = self.health.get(child.name)
+            if h is None:  # the recorder
+                return f"{child.name} exited with code {child.popen.returncode}"
+            if h.state in ("dead", "failed"):
+                continue
+            if self.satellite and child.popen.returncode == 0:
+                h.state, h.reason = "dead", "stopped by the primary"
+                continue
+            if h.state not in ("dead", "failed"):
+                reason = self._died(h, f"exited with code {child.popen.returncode}")
+                if reason:
+                    return reason
+        for h in self.health.values():
+            if h.restart_at is not None and now >= h.restart_at:
+                h.restart_at = None
+                h.restarts += 1
+                self._set(h, "restarting", f"restart {h.restarts} of {h.restart}", "restarting")
+                log.warning("restarting %s (%d of %d)", h.name, h.restarts, h.restart)
+                self._spawn(h.name, self._argv[h.name])
         return None
+
+    def _token(self, name: str, up: bool) -> str | None:
+        h = self.health.get(name)
+        if h is None:
+            if not up and name == RECORDER and RECORDER in self.expected:
+                return f"{name} lost (liveliness token gone)"
+            return None
+        h.alive = up
+        if up:
+            if h.state in ("dead", "restarting"):
+                log.warning("%s is back (%s)", name, h.reason)
+                self._set(h, "alive", f"back after {h.deaths} death(s)", event="back")
+            elif h.state == "starting":
+                self._set(h, "alive", "ready", event="")
+            return None
+        if h.state != "alive":
+            return None  # already handled (its process exited first)
+        child = self.children.get(name)
+        if child is not None and child.popen.poll() is not None:
+            return self._died(h, f"exited with code {child.popen.returncode}")
+        return self._died(h, "lost (liveliness token gone)")
+
+    def _died(self, h: NodeHealth, reason: str) -> str | None:
+        """Log a death and restart, tolerate or give up by the policy; a reason to abort."""
+        h.deaths += 1
+        h.alive = False
+        t = self._run_time()
+        log.error("%s died at t = %.3f s: %s (policy: %s)", h.name, t, reason, h.policy)
+        if not h.restart:
+            self._set(h, "failed", reason, event="failed")
+            return f"{h.name} {reason}"
+        if self.mode == "lockstep":
+            self._set(h, "failed", reason, event="failed")
+            return f"{h.name} {reason} (lockstep cannot restart a node: the tick needs it)"
+        if h.local:
+            if h.restarts >= h.restart:
+                self._set(h, "failed", reason, event="failed")
+                return f"{h.name} {reason}; gave up after {h.restarts} restart(s)"
+            child = self.children.get(h.name)
+            if child is not None and child.popen.poll() is None:
+                child.popen.kill()  # its token is gone but it runs: hung or cut off
+                child.popen.wait()
+            h.restart_at = time.monotonic() + h.delay()
+            log.warning("%s: restart %d of %d in %.2f s", h.name, h.restarts + 1, h.restart,
+                        h.delay())  # fmt: skip
+        elif h.deaths > h.restart:
+            self._set(h, "failed", reason, event="failed")
+            return f"{h.name} {reason}; lost more than {h.restart} time(s)"
+        self._set(h, "dead", reason, event="died" if h.local else "lost")
+        return None
+
+    def _set(self, h: NodeHealth, state: str, reason: str, event: str | None = None) -> None:
+        h.state, h.reason, h.since = state, reason, self._run_time()
+        self.status.set_state(h.name, state if state != "failed" else "DEAD")
+        if event is not None:
+            self._publish_health(event, h.name, reason)
+
+    def _publish_health(self, event: str = "", node: str = "", reason: str = "") -> None:
+        """``health/nodes`` (real time only), stamped with the run time."""
+        if self._health_pub is None or self.mode == "lockstep" or not self.info["started"]:
+            return
+        payload = {
+            "nodes": [h.entry() for h in self.health.values()],
+            "event": event,
+            "node": node,
+            "reason": reason[:200],
+        }
+        self._put(self._health_pub, keys.HEALTH, "hil.NodeHealth", payload)
+        self._next_health = time.monotonic() + HEALTH_PERIOD_S
+
+    def _put(self, pub: zenoh.Publisher, topic: str, type_name: str, payload: dict) -> None:
+        seq = self.seq.get(topic, 0)
+        self.seq[topic] = seq + 1
+        t_abs = self.info["epoch_ns"] + round(self._run_time() * NS)
+        data = self.registry.encode(type_name, payload, t_abs, seq)
+        pub.put(data, attachment=attachment(t_abs, seq, t_abs))
+
+    def _serve(self) -> None:
+        """Main-loop chores: hand queued fault requests to their nodes, publish health."""
+        while True:
+            try:
+                node, fault = self.faults.get_nowait()
+            except queue.Empty:
+                break
+            topic = keys.fault_inject(node)
+            pub = self._inject_pubs.get(topic)
+            if pub is None:
+                pub = transport.reliable_publisher(self.session, keys.data(self.vehicle, topic))
+                self._inject_pubs[topic] = pub
+            log.warning("fault request for %s: %s", node, json.dumps(fault, sort_keys=True))
+            self._put(pub, topic, "hil.FaultCommand", {"node": node, "fault": fault})
+        if time.monotonic() >= self._next_health:
+            self._publish_health()
 
     def _wait_ready(self) -> str | None:
         deadline = time.monotonic() + self.stack.config["clock"]["start_timeout"]
@@ -218,6 +464,8 @@ class Orchestrator:
             k += 1
             if not due:
                 continue
+            if not self.faults.empty():
+                self._serve()
             tick = json.dumps({"k": k, "t": t, "expect": expect}, separators=(",", ":"))
             for name in due:
                 ticks[name].put(tick)
@@ -268,6 +516,7 @@ class Orchestrator:
             reason = self._check_health()
             if reason:
                 return EXIT_RUNTIME, reason, t
+            self._serve()
             try:
                 request = self.requests.get(timeout=0.05)
             except queue.Empty:
@@ -294,9 +543,16 @@ class Orchestrator:
                 session.declare_subscriber(keys.clock(self.vehicle, "request"), self._on_request),
                 session.declare_subscriber(keys.data(self.vehicle, "stats/*"), self._on_stats),
             ]
+            self.session = session
             if not self.satellite:
                 subs.append(
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)
+                )
+                subs.append(
+                    session.declare_queryable(keys.fault_request(self.vehicle), self._on_fault)
+                )
+                self._health_pub = transport.reliable_publisher(
+                    session, keys.data(self.vehicle, keys.HEALTH)
                 )
             attached = [hook(session, self.vehicle) for hook in self.options.session_hooks]
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))

@@ -163,7 +163,9 @@ class Recorder:
                 self.unparsed += 1
                 log_.write(topic, None, data, t_recv, t_recv, 0)
             else:
-                log_.write(topic, types.get(topic), data, t_recv, header[0], header[1])
+                log_.write(
+                    topic, types.get(topic) or keys.runtime_type(topic), data, t_recv, *header[:2]
+                )
             if expect is not None and self._caught_up(expect):
                 break
         self._close(expect or {})
