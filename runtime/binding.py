@@ -238,21 +238,20 @@ class Binding:
 
     def stats(self, t_rel_ns: int, window_s: float) -> Outgoing:
         """Encode this node's statistics for the last window and start a new one."""
-        late = np.asarray(self._lateness or [0.0])
-        dur = np.asarray(self._durations or [0.0])
-        ages = np.asarray(self._ages or [0.0])
+        late50, late99 = np.percentile(self._lateness or [0.0], (50, 99))
+        age50, age99 = np.percentile(self._ages or [0.0], (50, 99))
         payload = {
             "node": self.node.name,
             "clock": self.clock,
             "steps": self.steps,
             "rate_hz": self._window_steps / window_s,
             "period_hz": self.node.rate,
-            "jitter_p50_s": float(np.percentile(late, 50)),
-            "jitter_p99_s": float(np.percentile(late, 99)),
-            "jitter_max_s": float(late.max()),
-            "step_p99_s": float(np.percentile(dur, 99)),
-            "age_p50_s": float(np.percentile(ages, 50)),
-            "age_p99_s": float(np.percentile(ages, 99)),
+            "jitter_p50_s": float(late50),
+            "jitter_p99_s": float(late99),
+            "jitter_max_s": float(max(self._lateness, default=0.0)),
+            "step_p99_s": float(np.percentile(self._durations or [0.0], 99)),
+            "age_p50_s": float(age50),
+            "age_p99_s": float(age99),
             "overruns": self.overruns,
             "rejects": self.rejects.total,
             "reject_detail": self.rejects.detail()[:256],

@@ -1,0 +1,214 @@
+"""Speed of simulation: the way-point mission with current (configs/waypoints_current.yaml)
+under ``hil sim --no-record``, under ``hil up --clock lockstep --no-record`` (one process per
+node) and in bench/plain_loop.py ``run()`` (same model and laws, no runtime: the floor).
+
+    python bench/sim_speed.py [--duration 200] [--repeat 3] [--json]
+
+Each round runs the three side by side; figures are medians over rounds. ``loop`` times only
+the stepping (``inprocess.run`` / the orchestrator's ``_lockstep``); ``cmd`` is the wall time of
+the whole command (interpreter start, imports, spawning the node processes, shutdown).
+"""
+
+from __future__ import annotations
+
+import cProfile
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from _common import (
+    ROOT,
+    ProcSampler,
+    emit,
+    free_port,
+    load_text,
+    median,
+    parser,
+    say,
+    table,
+    timed_orchestrator,
+)
+
+CONFIG = "waypoints_current"
+PLAIN_SCENARIO = "waypoints Ud=0.5 Vc=0.2"
+
+
+def plain(duration: float) -> float:
+    """Wall time [s] of bench/plain_loop.py ``run()`` on the same scenario for ``duration``."""
+    import plain_loop
+
+    scenario = next(s for s in plain_loop.SCENARIOS if s["name"] == PLAIN_SCENARIO)
+    started = time.perf_counter()
+    plain_loop.run({**scenario, "duration": duration}, seed=1, noise=True)
+    return time.perf_counter() - started
+
+
+def sim_loop(duration: float, profile: Path | None = None) -> float:
+    """Wall time [s] of ``inprocess.run`` (what ``hil sim --no-record`` steps) in this process."""
+    from runtime import cli
+    from runtime import config as config_mod
+    from runtime.executors import inprocess
+
+    stack = config_mod.load(cli.find_config(CONFIG))
+    profiler = cProfile.Profile() if profile is not None else None
+    started = time.perf_counter()
+    if profiler is not None:
+        profiler.enable()
+    result = inprocess.run(stack, duration)
+    wall = time.perf_counter() - started
+    if profiler is not None:
+        profiler.disable()
+        profiler.dump_stats(str(profile / "hil_sim.prof"))
+    if abs(result.t_end - duration) > 1e-6:
+        raise RuntimeError(f"hil sim stopped early: {result.reason}")
+    return wall
+
+
+def sim_cmd(duration: float) -> float:
+    """Wall time [s] of the ``hil sim`` command, start to exit."""
+    argv = [sys.executable, "-m", "runtime.cli", "--log-level", "WARNING", "sim", CONFIG]
+    argv += ["--no-record", "--duration", f"{duration:g}", "--quiet"]
+    started = time.perf_counter()
+    subprocess.run(argv, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - started
+
+
+def up(duration: float, profile: Path | None = None) -> dict[str, Any]:
+    """``hil up --clock lockstep --no-record`` as the CLI runs it, clock loop timed apart;
+    CPU seconds per process (this process is the orchestrator) over the loop."""
+    port = free_port()
+    sampler = ProcSampler(os.getpid()).start()
+    cpu: dict[str, Any] = {}
+    run = timed_orchestrator(
+        CONFIG,
+        {"zenoh.listen": [f"tcp/127.0.0.1:{port}"]},
+        "lockstep",
+        duration,
+        before_loop=lambda _: sampler.mark(),
+        after_loop=lambda _: cpu.update(sampler.stop()),
+        profile_dir=profile,
+    )
+    if run["code"] != 0:
+        raise RuntimeError(f"hil up failed: {run['reason']}")
+    run["cpu"] = cpu
+    return run
+
+
+def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[str, Any]:
+    """``repeat`` rounds of the three executors; medians and ratios. With ``profile``, one more
+    round under cProfile (not timed) writes hil_sim.prof, <node>.prof, orchestrator.prof."""
+    if profile is not None:
+        profile.mkdir(parents=True, exist_ok=True)
+        say(f"profiling into {profile}")
+        sim_loop(duration, profile)
+        up(duration, profile)
+    rounds = []
+    cpu_rounds = []
+    for i in range(repeat):
+        load = load_text()
+        say(f"round {i + 1}/{repeat} (load {load})")
+        row: dict[str, Any] = {"load": load}
+        row["plain_s"] = plain(duration)
+        row["sim_loop_s"] = sim_loop(duration)
+        row["sim_cmd_s"] = sim_cmd(duration)
+        run = up(duration)
+        row["up_loop_s"] = run["loop_wall_s"]
+        row["up_total_s"] = run["total_wall_s"]
+        row["processes"] = run["processes"]
+        cpu_rounds.append(run["cpu"])
+        say("  " + ", ".join(f"{k} {v:.2f}" for k, v in row.items() if isinstance(v, float)))
+        rounds.append(row)
+    med = {k: median(r[k] for r in rounds) for k in rounds[0] if isinstance(rounds[0][k], float)}
+    rows = []
+    for name, key, what in (
+        ("plain loop (floor)", "plain_s", "bench/plain_loop.py run()"),
+        ("hil sim, loop", "sim_loop_s", "inprocess.run"),
+        ("hil sim, command", "sim_cmd_s", "hil sim --no-record"),
+        ("hil up lockstep, loop", "up_loop_s", "orchestrator _lockstep"),
+        ("hil up lockstep, command", "up_total_s", "spawn + ready + loop + shutdown"),
+    ):
+        wall = med[key]
+        rows.append(
+            {
+                "executor": name,
+                "what": what,
+                "wall_s": wall,
+                "rtf": duration / wall,
+                "x_plain": wall / med["plain_s"],
+                "x_sim": wall / med["sim_loop_s"],
+            }
+        )
+    names = list(cpu_rounds[0])
+    cpu = [
+        {
+            "process": name,
+            "cpu_share": median(c.get(name, {}).get("cpu_share", 0.0) for c in cpu_rounds),
+            "cpu_ms_per_tick": median(
+                1e3 * c.get(name, {}).get("cpu_s", 0.0) / (duration / 0.02) for c in cpu_rounds
+            ),
+        }
+        for name in names
+    ]
+    cpu.append(
+        {
+            "process": "total",
+            "cpu_share": sum(c["cpu_share"] for c in cpu),
+            "cpu_ms_per_tick": sum(c["cpu_ms_per_tick"] for c in cpu),
+        }
+    )
+    return {
+        "config": CONFIG,
+        "lockstep_cpu": cpu,
+        "duration_s": duration,
+        "repeat": repeat,
+        "processes_up": rounds[0]["processes"],
+        "rounds": rounds,
+        "rows": rows,
+        "targets": {
+            "hil_sim_rtf>=500": duration / med["sim_loop_s"] >= 500,
+            "lockstep_rtf>=50": duration / med["up_loop_s"] >= 50,
+        },
+    }
+
+
+def render(result: dict[str, Any]) -> str:
+    head = (
+        f"{result['config']}: {result['duration_s']:g} s of sim time, median of "
+        f"{result['repeat']} round(s); hil up = {result['processes_up']} node processes; "
+        f"loads per round: {', '.join(r['load'] for r in result['rounds'])}"
+    )
+    cols = [
+        ("executor", "executor"),
+        ("wall_s", "wall [s]"),
+        ("rtf", "real-time factor"),
+        ("x_plain", "x plain loop"),
+        ("x_sim", "x hil sim loop"),
+    ]
+    targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
+    cpu_cols = [
+        ("process", "lockstep process"),
+        ("cpu_share", "CPU (cores) during the loop"),
+        ("cpu_ms_per_tick", "CPU ms per 20 ms tick"),
+    ]
+    return (
+        f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}\n\n"
+        f"{table(result['lockstep_cpu'], cpu_cols, 3)}"
+    )
+
+
+def main() -> int:
+    p = parser(__doc__)
+    p.add_argument("--duration", type=float, default=200.0, help="sim time per run [s]")
+    p.add_argument("--repeat", type=int, default=3, help="rounds (default 3)")
+    p.add_argument("--profile", type=Path, help="also write cProfile files into this folder")
+    args = p.parse_args()
+    result = measure(args.duration, args.repeat, args.profile)
+    emit(args, result, render)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

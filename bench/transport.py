@@ -1,0 +1,405 @@
+"""Transport: one-hop latency and throughput through the runtime's publish/subscribe path
+against bare zenoh-python with the same payload size, measured side by side in one run.
+
+    python bench/transport.py [--rounds 3] [--pings 3000] [--messages 100000]
+                              [--topology router|peer] [--json]
+
+Runtime path, per hop: ``Registry.encode`` of a demo.Signal, ``reliable_publisher`` (BLOCK,
+reliable, application/json) ``put`` with the ``stamp:seq:origin`` attachment, the subscriber
+callback, ``parse_attachment`` and ``Binding.receive`` (decode + schema validation + buffer).
+Bare path: the same bytes, a BLOCK + reliable publisher, a callback that touches the payload.
+
+Every endpoint is its own process (multiprocessing ``spawn``); sessions open inside the
+child, after it starts. Multicast scouting is off and endpoints are explicit loopback TCP.
+Topology ``router`` (default, what ``hil up`` does): the parent opens a router-mode session
+and both children connect to it as clients, so a hop is client -> router -> client.
+Topology ``peer``: no router; one child listens, the other connects to it (one TCP hop).
+
+Latency is half the round trip of a ping-pong (pinger -> ponger -> pinger), timed from before
+the pinger encodes to the end of the pinger's decode (in its callback). Throughput is counted
+at the subscriber, from its first to its last message, with no message lost (BLOCK).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import threading
+import time
+from typing import Any
+
+from _common import bare_config, emit, free_port, load_text, median, parser, pct, say, table
+
+VEHICLE = "bench"
+PING, PONG = "signal/raw", "signal/filtered"
+
+
+def _open(kind: str, mode: str, listen: str | None, connect: str | None):  # type: ignore[no-untyped-def]
+    """A session as the runtime opens one (``runtime.transport``) or a bare one."""
+    if kind == "runtime":
+        from runtime import transport
+
+        conf = transport.session_config(
+            {}, mode, listen=[listen] if listen else None, connect=[connect] if connect else None
+        )
+        return transport.open_session(conf)
+    import zenoh
+
+    return zenoh.open(bare_config(mode, listen, connect))
+
+
+def _endpoint_args(topology: str, port: int, role: int) -> tuple[str, str | None, str | None]:
+    """(mode, listen, connect) of child ``role`` (0 or 1) in ``topology``."""
+    ep = f"tcp/127.0.0.1:{port}"
+    if topology == "router":
+        return "client", None, ep
+    return ("peer", ep, None) if role == 0 else ("peer", None, ep)
+
+
+def _runtime_bits(node_type: str):  # type: ignore[no-untyped-def]
+    """A Registry and a Binding around a demo node (Filter reads signal/raw, Sink reads
+    signal/filtered), exactly as a node process holds them."""
+    from runtime import demo
+    from runtime.binding import Binding
+    from runtime.codec import Registry
+    from runtime.node import NodeSpec
+
+    registry = Registry()
+    if node_type == "filter":
+        node = demo.Filter(
+            NodeSpec("filter", {"rate": 50, "tau": 0.2}, {"vehicle": {"id": VEHICLE}})
+        )
+    else:
+        node = demo.Sink(NodeSpec("sink", {"rate": 10}, {"vehicle": {"id": VEHICLE}}))
+    return registry, Binding(node, registry, 0, "realtime")
+
+
+def _publisher(kind: str, session, key: str):  # type: ignore[no-untyped-def]
+    import zenoh
+
+    from runtime import transport
+
+    if kind == "runtime":
+        return transport.reliable_publisher(session, key)
+    return session.declare_publisher(
+        key,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        reliability=zenoh.Reliability.RELIABLE,
+    )
+
+
+def ponger(kind: str, topology: str, port: int, ready, done) -> None:  # type: ignore[no-untyped-def]
+    """Answer every ping on signal/raw with a pong on signal/filtered."""
+    from runtime import keys
+
+    mode, listen, connect = _endpoint_args(topology, port, 0)
+    session = _open(kind, mode, listen, connect)
+    pub = _publisher(kind, session, keys.data(VEHICLE, PONG))
+    if kind == "runtime":
+        from runtime.codec import attachment, parse_attachment
+
+        registry, binding = _runtime_bits("filter")
+        receive, encode = binding.receive, registry.encode
+
+        def on_ping(sample) -> None:  # type: ignore[no-untyped-def]
+            extra = sample.attachment
+            header = parse_attachment(extra.to_bytes() if extra is not None else None)
+            message = receive(PING, sample.payload.to_bytes(), header[2] if header else None)
+            if message is None:
+                return
+            t_ns, seq, origin = header or (0, 0, 0)
+            data = encode("demo.Signal", {"value": message["value"]}, t_ns, seq)
+            pub.put(data, attachment=attachment(t_ns, seq, origin))
+            if seq % 1000 == 0:
+                binding.buffers[PING].latest_before(t_ns + 1)
+
+    else:
+
+        def on_ping(sample) -> None:  # type: ignore[no-untyped-def]
+            pub.put(sample.payload.to_bytes())
+
+    sub = session.declare_subscriber(keys.data(VEHICLE, PING), on_ping)
+    ready.put("ponger")
+    done.wait(300)
+    del sub
+    session.close()
+
+
+def pinger(kind: str, topology: str, port: int, pings: int, ready, out) -> None:  # type: ignore[no-untyped-def]
+    """Send ``pings`` pings one at a time; put the one-hop latencies [s] (RTT / 2) on ``out``."""
+    from runtime import keys
+
+    mode, listen, connect = _endpoint_args(topology, port, 1)
+    session = _open(kind, mode, listen, connect)
+    pub = _publisher(kind, session, keys.data(VEHICLE, PING))
+    got = threading.Event()
+    t_back = [0]
+    if kind == "runtime":
+        from runtime.codec import attachment, parse_attachment
+
+        registry, binding = _runtime_bits("sink")
+        receive, encode = binding.receive, registry.encode
+
+        def on_pong(sample) -> None:  # type: ignore[no-untyped-def]
+            extra = sample.attachment
+            header = parse_attachment(extra.to_bytes() if extra is not None else None)
+            if receive(PONG, sample.payload.to_bytes(), header[2] if header else None):
+                t_back[0] = time.perf_counter_ns()
+                got.set()
+
+    else:
+        registry = None
+
+        def on_pong(sample) -> None:  # type: ignore[no-untyped-def]
+            sample.payload.to_bytes()
+            t_back[0] = time.perf_counter_ns()
+            got.set()
+
+    sub = session.declare_subscriber(keys.data(VEHICLE, PONG), on_pong)
+    from runtime.codec import Registry, attachment
+
+    reference = Registry()
+    size = len(reference.encode("demo.Signal", {"value": 0.5}, time.time_ns(), 1))
+    bare_payload = reference.encode("demo.Signal", {"value": 0.5}, time.time_ns(), 1)
+    ready.put("pinger")
+    samples: list[float] = []
+    warmup = 200
+    misses = 0
+    for i in range(pings + warmup):
+        got.clear()
+        t_ns = time.time_ns()
+        started = time.perf_counter_ns()
+        if registry is not None:
+            data = encode("demo.Signal", {"value": 0.5}, t_ns, i)
+            pub.put(data, attachment=attachment(t_ns, i, t_ns))
+        else:
+            pub.put(bare_payload)
+        if not got.wait(2.0):
+            misses += 1  # discovery not finished yet (warm-up) or a lost pong: resend
+            continue
+        if i >= warmup:
+            samples.append((t_back[0] - started) / 2e9)
+        if registry is not None and i % 1000 == 0:
+            binding.buffers[PONG].latest_before(t_ns + 1)
+    out.put({"latency_s": samples, "misses": misses, "payload_bytes": size})
+    del sub
+    session.close()
+
+
+def sender(kind: str, topology: str, port: int, messages: int, go, out) -> None:  # type: ignore[no-untyped-def]
+    """Publish ``messages`` demo.Signal messages as fast as the path allows."""
+    from runtime import keys
+    from runtime.codec import Registry, attachment
+
+    mode, listen, connect = _endpoint_args(topology, port, 1)
+    session = _open(kind, mode, listen, connect)
+    pub = _publisher(kind, session, keys.data(VEHICLE, PING))
+    registry = Registry()
+    payload = registry.encode("demo.Signal", {"value": 0.5}, time.time_ns(), 1)
+    go.wait(60)
+    started = time.perf_counter()
+    if kind == "runtime":
+        encode, put = registry.encode, pub.put
+        for i in range(messages):
+            t_ns = time.time_ns()
+            put(
+                encode("demo.Signal", {"value": 0.5}, t_ns, i), attachment=attachment(t_ns, i, t_ns)
+            )
+    else:
+        put = pub.put
+        for _ in range(messages):
+            put(payload)
+    out.put({"send_s": time.perf_counter() - started})
+    time.sleep(1.0)
+    session.close()
+
+
+def receiver(kind: str, topology: str, port: int, messages: int, ready, out) -> None:  # type: ignore[no-untyped-def]
+    """Count ``messages`` messages; report the rate between the first and the last."""
+    from runtime import keys
+
+    mode, listen, connect = _endpoint_args(topology, port, 0)
+    session = _open(kind, mode, listen, connect)
+    done = threading.Event()
+    state = {"n": 0, "first": 0.0, "last": 0.0}
+    if kind == "runtime":
+        from runtime.codec import parse_attachment
+
+        _, binding = _runtime_bits("filter")
+        receive = binding.receive
+        buffer = binding.buffers[PING]
+
+        def on_data(sample) -> None:  # type: ignore[no-untyped-def]
+            extra = sample.attachment
+            header = parse_attachment(extra.to_bytes() if extra is not None else None)
+            receive(PING, sample.payload.to_bytes(), header[2] if header else None)
+            n = state["n"] = state["n"] + 1
+            now = time.perf_counter()
+            if n == 1:
+                state["first"] = now
+            state["last"] = now
+            if n % 1000 == 0:
+                buffer.latest_before(header[0] + 1 if header else 0)
+            if n >= messages:
+                done.set()
+
+    else:
+
+        def on_data(sample) -> None:  # type: ignore[no-untyped-def]
+            sample.payload.to_bytes()
+            n = state["n"] = state["n"] + 1
+            now = time.perf_counter()
+            if n == 1:
+                state["first"] = now
+            state["last"] = now
+            if n >= messages:
+                done.set()
+
+    sub = session.declare_subscriber(keys.data(VEHICLE, PING), on_data)
+    ready.put("receiver")
+    done.wait(120)
+    n = state["n"]
+    span = state["last"] - state["first"]
+    out.put({"received": n, "span_s": span, "rate": (n - 1) / span if span > 0 else 0.0})
+    del sub
+    session.close()
+
+
+def _router(topology: str, port: int):  # type: ignore[no-untyped-def]
+    if topology != "router":
+        return None
+    from runtime import transport
+
+    return transport.router({}, [f"tcp/127.0.0.1:{port}"])
+
+
+def latency_round(ctx, kind: str, topology: str, pings: int) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    port = free_port()
+    router = _router(topology, port)
+    ready, out, done = ctx.Queue(), ctx.Queue(), ctx.Event()
+    pong = ctx.Process(target=ponger, args=(kind, topology, port, ready, done))
+    pong.start()
+    ready.get(timeout=60)
+    ping = ctx.Process(target=pinger, args=(kind, topology, port, pings, ready, out))
+    ping.start()
+    ready.get(timeout=60)
+    result = out.get(timeout=600)
+    done.set()
+    ping.join(10)
+    pong.join(10)
+    if router is not None:
+        router.close()
+    return result
+
+
+def throughput_round(ctx, kind: str, topology: str, messages: int) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    port = free_port()
+    router = _router(topology, port)
+    ready, out, out2, go = ctx.Queue(), ctx.Queue(), ctx.Queue(), ctx.Event()
+    recv = ctx.Process(target=receiver, args=(kind, topology, port, messages, ready, out))
+    recv.start()
+    ready.get(timeout=60)
+    send = ctx.Process(target=sender, args=(kind, topology, port, messages, go, out2))
+    send.start()
+    time.sleep(1.0)  # let the subscriber's interest reach the publisher
+    go.set()
+    result = out.get(timeout=300)
+    result.update(out2.get(timeout=60))
+    send.join(10)
+    recv.join(10)
+    if router is not None:
+        router.close()
+    return result
+
+
+def measure(rounds: int, pings: int, messages: int, topology: str) -> dict[str, Any]:
+    ctx = mp.get_context("spawn")
+    lat: dict[str, list[float]] = {"bare": [], "runtime": []}
+    per_round: list[dict[str, Any]] = []
+    rates: dict[str, list[float]] = {"bare": [], "runtime": []}
+    size = 0
+    for r in range(rounds):
+        load = load_text()
+        say(f"round {r + 1}/{rounds} (load {load})")
+        row: dict[str, Any] = {"load": load}
+        for kind in ("bare", "runtime"):
+            res = latency_round(ctx, kind, topology, pings)
+            size = res["payload_bytes"]
+            lat[kind].extend(res["latency_s"])
+            row[f"{kind}_p50_us"] = 1e6 * pct(res["latency_s"], 50)
+            row[f"{kind}_p99_us"] = 1e6 * pct(res["latency_s"], 99)
+            thr = throughput_round(ctx, kind, topology, messages)
+            if thr["received"] < messages:
+                raise RuntimeError(f"{kind}: {thr['received']} of {messages} messages arrived")
+            rates[kind].append(thr["rate"])
+            row[f"{kind}_rate"] = thr["rate"]
+        say("  " + ", ".join(f"{k} {v:.1f}" for k, v in row.items() if isinstance(v, float)))
+        per_round.append(row)
+    rows = []
+    for kind in ("bare", "runtime"):
+        rows.append(
+            {
+                "path": kind,
+                "p50_us": 1e6 * pct(lat[kind], 50),
+                "p99_us": 1e6 * pct(lat[kind], 99),
+                "max_us": 1e6 * max(lat[kind]),
+                "rate": median(rates[kind]),
+                "samples": len(lat[kind]),
+            }
+        )
+    ratio = {
+        "path": "runtime / bare",
+        "p50_us": rows[1]["p50_us"] / rows[0]["p50_us"],
+        "p99_us": rows[1]["p99_us"] / rows[0]["p99_us"],
+        "max_us": rows[1]["max_us"] / rows[0]["max_us"],
+        "rate": rows[1]["rate"] / rows[0]["rate"],
+    }
+    return {
+        "topology": topology,
+        "payload_bytes": size,
+        "rounds": per_round,
+        "pings_per_round": pings,
+        "messages_per_round": messages,
+        "rows": [*rows, ratio],
+        "targets": {
+            "p99_ratio<=1.5": ratio["p99_us"] <= 1.5,
+            "throughput_ratio>=0.5": ratio["rate"] >= 0.5,
+        },
+    }
+
+
+def render(result: dict[str, Any]) -> str:
+    where = (
+        "router in the parent, two clients" if result["topology"] == "router" else "peer to peer"
+    )
+    head = (
+        f"one publisher, one subscriber, separate processes; topology {result['topology']}"
+        f" ({where});"
+        f" demo.Signal payload {result['payload_bytes']} bytes;"
+        f" {len(result['rounds'])} round(s) of "
+        f"{result['pings_per_round']} pings and {result['messages_per_round']} messages; loads per "
+        f"round: {', '.join(r['load'] for r in result['rounds'])}"
+    )
+    cols = [
+        ("path", "path"),
+        ("p50_us", "one-hop p50 [us]"),
+        ("p99_us", "one-hop p99 [us]"),
+        ("max_us", "max [us]"),
+        ("rate", "throughput [msg/s] (median)"),
+    ]
+    targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
+    return f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}"
+
+
+def main() -> int:
+    p = parser(__doc__)
+    p.add_argument("--rounds", type=int, default=3, help="alternating bare/runtime rounds")
+    p.add_argument("--pings", type=int, default=3000, help="pings per round and path")
+    p.add_argument("--messages", type=int, default=100_000, help="messages per throughput run")
+    p.add_argument("--topology", choices=("router", "peer"), default="router")
+    args = p.parse_args()
+    emit(args, measure(args.rounds, args.pings, args.messages, args.topology), render)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
