@@ -55,6 +55,10 @@ GAINS_SCHEMA = {
 class Controller(Node):
     """Computes tau_u, tau_r from nav/state, nav/current and mission/target at its rate.
 
+    The command is what the thrusters can deliver (Remark 1): each allocated thrust is clipped
+    to the thruster limit and tau_u, tau_r are those of the clipped pair, so no law output,
+    however large, leaves the controller out of range.
+
     Theta^ starts ``mismatch`` off the true model (0.5: +50 %) and adapts by (28). With no
     navigation, no target, a stale input (older than ``stale`` seconds) or a target in mode
     ``hold``, it commands zero thrust with ``failsafe`` set and does not adapt.
@@ -149,11 +153,15 @@ class Controller(Node):
         if not (math.isfinite(out.tau_u) and math.isfinite(out.tau_r)):
             return self._zero("failsafe")
         self.state = ctl.update(self.state, out.Q, 1.0 / self.rate, self.gains)
-        F_l, F_r = thr.allocate(out.tau_u, out.tau_r, self.thruster)
+        F_l, F_r = (
+            thr.saturate(F, self.thruster)[0]
+            for F in thr.allocate(out.tau_u, out.tau_r, self.thruster)
+        )
+        tau_u, tau_r = thr.forces_to_tau(F_l, F_r, self.thruster)
         return {
             "thrusters/cmd": {
-                "tau_u": out.tau_u,
-                "tau_r": out.tau_r,
+                "tau_u": tau_u,
+                "tau_r": tau_r,
                 "thrust": [F_l, F_r],
                 "failsafe": False,
             },

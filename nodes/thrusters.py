@@ -187,11 +187,12 @@ class Thrusters(Node):
         return True
 
     def _limit(self, target: list[float]) -> tuple[list[float], list[bool]]:
-        """Clip to each thruster's limits (saturation flags), then limit the slew rate."""
+        """Clip to each thruster's limits, then limit the slew rate. A thruster is flagged
+        saturated when its setpoint is at or beyond a limit (the controller already clips)."""
         out, saturated = [], []
         for i, (F, (lo, hi)) in enumerate(zip(target, self.limits, strict=True)):
             clipped = min(max(F, lo), hi)
-            saturated.append(clipped != F)
+            saturated.append(F <= lo or F >= hi)
             if self.slew_rate is not None:
                 step = self.slew_rate * self.dt
                 previous = self.command[i]

@@ -85,13 +85,26 @@ class Frame:
     payload: bytes
 
 
+def plausible(msg_id: int, length: int) -> bool:
+    """Whether LEN fits the layout of message ``msg_id`` (see ``encode``); an unknown id or a
+    length no message of that id can have is a framing error, caught before waiting for it."""
+    if msg_id == MsgId.SET_THRUST:
+        return length >= 2 and length % 2 == 0
+    if msg_id in (MsgId.ARM, MsgId.HEARTBEAT):
+        return length == 1
+    if msg_id == MsgId.TELEMETRY:
+        return length >= 8 and (length - 8) % 4 == 0
+    return False
+
+
 @dataclass
 class FrameDecoder:
     """Incremental frame parser: ``feed`` bytes as they arrive, get whole valid frames back.
 
     Counts what it threw away: ``crc_errors`` (frames whose CRC did not match),
-    ``length_errors`` (LEN above ``MAX_PAYLOAD``) and ``skipped`` (bytes dropped while hunting
-    for a start byte, including those of rejected frames).
+    ``length_errors`` (LEN above ``MAX_PAYLOAD`` or not ``plausible`` for its id) and
+    ``skipped`` (bytes dropped while hunting for a start byte, including those of rejected
+    frames).
     """
 
     frames: int = 0
@@ -117,7 +130,7 @@ class FrameDecoder:
             if len(buf) < HEADER:
                 return out
             length = buf[1]
-            if length > MAX_PAYLOAD:
+            if length > MAX_PAYLOAD or not plausible(buf[2], length):
                 self.length_errors += 1
                 self._drop_start()
                 continue
@@ -133,6 +146,16 @@ class FrameDecoder:
             out.append(Frame(buf[2], bytes(buf[HEADER : end - 2])))
             self.frames += 1
             del buf[:end]
+
+    def idle(self) -> list[Frame]:
+        """The line went quiet: a partial frame still pending is torn (or a false start that
+        swallowed real frames), so hunt through it byte by byte; return what that uncovers."""
+        out: list[Frame] = []
+        while self._buffer:
+            self.skipped += 1
+            del self._buffer[:1]
+            out += self.feed(b"")
+        return out
 
     def _drop_start(self) -> None:
         self.skipped += 1

@@ -149,7 +149,8 @@ class SerialBackend(ThrusterBackend):
         except (serial.SerialException, OSError) as error:
             self._lost(t, f"read failed: {error}")
             return
-        for frame in self.decoder.feed(data):
+        frames = self.decoder.feed(data) if data else self.decoder.idle()
+        for frame in frames:
             try:
                 message = proto.decode(frame)
             except proto.ProtocolError:

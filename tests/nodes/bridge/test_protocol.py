@@ -87,12 +87,15 @@ def test_resynchronises_after_garbage_bad_crc_and_bad_length():
 def test_any_garbage_around_a_frame_never_hides_it(before, after):
     frame = proto.encode(TELEMETRY)
     decoder = proto.FrameDecoder()
-    # a garbage prefix may end in a partial header that swallows the frame start; the decoder
-    # must still find the frame, since it drops only one byte per failed header
+    # a garbage prefix may end in a false header that swallows the frame start; the decoder
+    # must still find the frame, since it drops only one byte per failed header, and a false
+    # header still waiting for its bytes is resolved when the line goes idle
     frames = decoder.feed(before + frame + after + frame)
+    frames += decoder.idle()
     decoded = [proto.decode(f) for f in frames if f.msg_id == proto.MsgId.TELEMETRY]
     assert decoded.count(TELEMETRY) >= 1
-    assert frames[-1] == proto.Frame(proto.MsgId.TELEMETRY, frame[3:-2]) or decoder.pending
+    assert frames[-1] == proto.Frame(proto.MsgId.TELEMETRY, frame[3:-2])
+    assert decoder.pending == 0
 
 
 @pytest.mark.parametrize(
@@ -107,9 +110,24 @@ def test_any_garbage_around_a_frame_never_hides_it(before, after):
     ],
 )
 def test_malformed_payloads_raise_protocol_error(msg_id, payload, why):
-    (frame,) = proto.FrameDecoder().feed(proto.encode_frame(msg_id, payload))
     with pytest.raises(proto.ProtocolError, match=why):
-        proto.decode(frame)
+        proto.decode(proto.Frame(msg_id, payload))
+    decoder = proto.FrameDecoder()
+    frames = decoder.feed(proto.encode_frame(msg_id, payload))
+    if not proto.plausible(msg_id, len(payload)):  # refused at the header, before the CRC
+        assert frames == [] and decoder.length_errors == 1 and decoder.pending == 0
+    else:
+        assert frames == [proto.Frame(msg_id, payload)]
+
+
+def test_an_implausible_header_does_not_wait_for_its_bytes():
+    """A false start whose LEN cannot belong to its id is dropped at once, not after LEN bytes."""
+    frame = proto.encode(TELEMETRY)
+    decoder = proto.FrameDecoder()
+    assert decoder.feed(bytes([proto.START, 40, proto.MsgId.ARM]) + frame) == [
+        proto.Frame(proto.MsgId.TELEMETRY, frame[3:-2])
+    ]
+    assert decoder.length_errors == 1
 
 
 def test_encode_refuses_what_does_not_fit():
