@@ -192,7 +192,7 @@ class Thrusters(Node):
         out, saturated = [], []
         for i, (F, (lo, hi)) in enumerate(zip(target, self.limits, strict=True)):
             clipped = min(max(F, lo), hi)
-            saturated.append(F <= lo or F >= hi)
+            saturated.append(not lo < F < hi)
             if self.slew_rate is not None:
                 step = self.slew_rate * self.dt
                 previous = self.command[i]

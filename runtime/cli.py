@@ -187,7 +187,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
     stack = load_stack(args)
     duration = args.duration or stack.config["clock"].get("duration")
-    path = None if args.connect else record_path(stack, args)
+    path = record_path(stack, args) if not args.connect or args.record else None
     logs = (
         Path(str(path) + ".logs") if path else Path(tempfile.mkdtemp(prefix=f"hil-{stack.name}-"))
     )
@@ -197,6 +197,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         record=path,
         only=args.only.split(",") if args.only else None,
         connect=args.connect.split(",") if args.connect else None,
+        listen=args.listen.split(",") if args.listen else None,
         epoch_ns=args.epoch_ns,
         status_period=args.status_period,
         log_dir=logs,
@@ -421,9 +422,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--connect",
         metavar="ENDPOINTS",
-        help="join another machine's run instead of owning router and clock",
+        help="join another machine's run instead of owning router and clock (a satellite: "
+        "own local router linked to that one; records only with --record)",
     )
-    p.add_argument("--listen", metavar="ENDPOINTS", help="router endpoints (default zenoh.listen)")
+    p.add_argument(
+        "--listen",
+        metavar="ENDPOINTS",
+        help="router endpoints (default zenoh.listen; a satellite's: a free loopback port)",
+    )
     p.add_argument("--status-period", type=float, default=1.0, help="status refresh [s]")
     foxglove_arg(p)
     p.set_defaults(func=cmd_up)

@@ -18,6 +18,18 @@ keeps and the supervisor reads. Lockstep restarts nothing: a tick cannot complet
 dead node, so any death ends the run (and lockstep publishes no health topic, which keeps its
 stream equal to the in-process one).
 
+Satellites: ``hil up --only NODES --connect PRIMARY`` owns neither clock nor run. It opens a
+router of its own on ``--listen`` (default: a free loopback port), linked router-to-router to
+the primary's and re-dialling it for ever (``transport.ROUTER_RETRY``); its nodes are clients
+of that local router, so a cut link leaves each host its local traffic. With ``--record PATH``
+it writes its own MCAP in-process (a ``Recorder`` with no identity: the primary waits for one
+recorder only). It ends when its nodes have stopped (``@clock/stop`` from the primary), or
+``SATELLITE_GRACE_S`` after the end of the run (``--duration``) if the primary is still out of
+reach then. Real time survives a partition: each side runs on, the thrusters' watchdog zeroes
+thrust, the primary counts the remote nodes "lost" against their ``on_failure`` policy and
+"back" when the link heals. Lockstep does not: a tick cannot complete across a cut link, and
+the run ends after ``clock.step_timeout``.
+
 Faults: the ``@fault`` queryable takes ``hil fault`` requests, checks them against
 ``hil.FaultCommand`` and hands them to the node on ``faults/inject/<node>`` (recorded).
 """
@@ -50,7 +62,8 @@ from runtime.executors import (
     RunResult,
 )
 from runtime.node import NS
-from runtime.recorder import RECORDER
+from runtime.process import query_info
+from runtime.recorder import RECORDER, Recorder
 from runtime.status import StatusBoard
 
 log = logging.getLogger("hil.up")
@@ -60,6 +73,10 @@ START_MARGIN_S = 0.3
 
 HEALTH_PERIOD_S = 0.2
 """Real time: ``health/nodes`` is published this often [s of wall time], and at every change."""
+
+SATELLITE_GRACE_S = 10.0
+"""A satellite whose primary is out of reach this long [s of run time] after the end of the
+run (``--duration``) stops its own nodes: nobody is left to say stop."""
 
 
 @dataclass
@@ -143,6 +160,8 @@ class UpOptions:
     record: Path | None = None
     only: list[str] | None = None
     connect: list[str] | None = None
+    listen: list[str] | None = None
+    """Satellite: where its local router listens (default: a free loopback port)."""
     epoch_ns: int | None = None
     status_period: float = 1.0
     log_dir: Path | None = None
@@ -168,9 +187,11 @@ class Orchestrator:
                 f"--only: no node(s) {unknown} in {stack.name} (have {sorted(stack.nodes)})"
             )
         self.expected = set(self.local) if self.satellite else set(stack.nodes)
-        self.record = None if self.satellite else options.record
-        if self.record is not None:
+        self.record = options.record
+        if self.record is not None and not self.satellite:
             self.expected.add(RECORDER)
+        self.recorder: Recorder | None = None
+        """A satellite's in-process recorder (the primary's is a process of its own)."""
         self.alive: set[str] = set()
         self.deaths: list[tuple[str, float]] = []
         self.tokens: queue.SimpleQueue = queue.SimpleQueue()
@@ -283,7 +304,7 @@ class Orchestrator:
 
     def _spawn_all(self, stack_file: Path, connect: list[str]) -> None:
         ep = ["--connect", ",".join(connect)]
-        if self.record is not None:
+        if self.record is not None and not self.satellite:  # a satellite records in-process
             self._spawn(RECORDER, ["record", str(stack_file), "--out", str(self.record), *ep])
         for name in self.local:
             self._argv[name] = ["node", name, "--config", str(stack_file), *ep]
@@ -528,11 +549,10 @@ class Orchestrator:
         """Start everything, run the clock, stop everything; never leaves a process behind."""
         zsec = self.stack.config["zenoh"]
         self.expect: dict[str, int] = {}
-        session = (
-            transport.client(zsec, self.options.connect)
-            if self.satellite
-            else transport.router(zsec)
-        )
+        local = None
+        if self.satellite:
+            local = self.options.listen or [transport.free_local_endpoint()]
+        session = transport.router(zsec, listen=local, connect=self.options.connect)
         with session:
             live = session.liveliness().declare_subscriber(
                 keys.node_tokens(self.vehicle), self._on_token, history=True
@@ -557,7 +577,7 @@ class Orchestrator:
             attached = [hook(session, self.vehicle) for hook in self.options.session_hooks]
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))
             finish_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "finish"))
-            connect = self.options.connect or transport.connect_endpoints(zsec)
+            connect = transport.connect_endpoints({"listen": local} if local else zsec)
             self._spawn_all(stack_file, connect)
             self.status.start()
             try:
@@ -565,7 +585,7 @@ class Orchestrator:
                 if failure:
                     code, reason, t_end = EXIT_RUNTIME, failure, 0.0
                 elif self.satellite:
-                    code, reason, t_end = self._satellite()
+                    code, reason, t_end = self._satellite(session)
                 elif self.mode == "lockstep":
                     code, reason, t_end = self._lockstep(session)
                 else:
@@ -586,16 +606,43 @@ class Orchestrator:
             code, reason, t_end, details.get("recorder", {}).get("messages", 0), details
         )
 
-    def _satellite(self) -> tuple[int, str, float]:
+    def _satellite(self, session: zenoh.Session) -> tuple[int, str, float]:
+        """Watch the local nodes until the primary stops them (or is gone past the end)."""
+        timeout = self.stack.config["clock"]["start_timeout"]
+        try:
+            info = query_info(session, self.vehicle, until_started=False, timeout=timeout)
+            if self.record is not None:
+                self.recorder = Recorder(self.stack, self.record, session, info, identity=None)
+            if info["mode"] != "lockstep":
+                info = query_info(session, self.vehicle, until_started=True, timeout=timeout)
+        except TimeoutError as error:
+            return EXIT_RUNTIME, str(error), 0.0
+        self.info = info
+        if self.recorder is not None:
+            self.recorder.start(info)
+        remote = set(self.stack.nodes) - set(self.local)
+        duration = self.options.duration
         while True:
+            t = self.status.sim_time = self._run_time()
             if self.interrupted.is_set():
-                return EXIT_INTERRUPTED, "interrupted", self.status.sim_time
+                return EXIT_INTERRUPTED, "interrupted", t
             exited = self._exited()
             if exited and len(exited) == len(self.children):
-                return EXIT_OK, "the primary stopped the run", self.status.sim_time
+                return EXIT_OK, "the primary stopped the run", t
             reason = self._check_health()
             if reason and not self.alive:
-                return EXIT_OK, "the primary stopped the run", self.status.sim_time
+                return EXIT_OK, "the primary stopped the run", t
+            overdue = duration is not None and t > duration + SATELLITE_GRACE_S
+            if overdue and not remote & self.alive:
+                for child in self.children.values():
+                    if child.popen.poll() is None:
+                        child.popen.terminate()  # a node stops cleanly on SIGTERM
+                return (
+                    EXIT_RUNTIME,
+                    f"the primary is out of reach {SATELLITE_GRACE_S:g} s after the end of the "
+                    f"run ({duration:g} s): stopped the local nodes",
+                    t,
+                )
             time.sleep(0.1)
 
     def _shutdown(self, stop_pub: zenoh.Publisher, finish_pub: zenoh.Publisher) -> dict:
@@ -613,6 +660,14 @@ class Orchestrator:
             except queue.Empty:
                 nodes = {n for n in nodes if self.children[n].popen.poll() is None}
                 continue
+            ack = json.loads(data)
+            if ack.get("final") and name != RECORDER:
+                finals[name] = ack
+        while True:  # final acks of nodes that had exited before the loop above looked
+            try:
+                name, data = self.acks.get_nowait()
+            except queue.Empty:
+                break
             ack = json.loads(data)
             if ack.get("final") and name != RECORDER:
                 finals[name] = ack
@@ -643,5 +698,7 @@ class Orchestrator:
                 except subprocess.TimeoutExpired:
                     child.popen.kill()
                     child.popen.wait()
+        if self.recorder is not None:
+            details["recorder"] = self.recorder.close(expect, timeout=5.0)
         details["exit_codes"] = {n: c.popen.returncode for n, c in self.children.items()}
         return details

@@ -5,6 +5,12 @@ transport never waits on disk; a writer thread drains it into the MCAP file. Pub
 BLOCK congestion control, so nothing is dropped on the way. At the end the orchestrator sends
 the last seq of every topic; the recorder drains until it has them, then writes the seq-gap
 counts into the file's metadata and the summary.
+
+The same ``Recorder`` runs in two places: in the ``hil record`` process of the primary, under
+the identity ``recorder`` (its liveliness token, its acknowledgements, and the orchestrator's
+``@clock/finish`` to end it), and inside a satellite's orchestrator with no identity
+(``identity=None``), where it holds no token, sends no acknowledgement and is ended by
+``close``: each host so keeps a file of what it saw, also while the link between them is cut.
 """
 
 from __future__ import annotations
@@ -76,9 +82,20 @@ def topic_types(stack: Stack) -> dict[str, str]:
 
 
 class Recorder:
-    """Subscribes to a vehicle's data and writes it to ``path`` until finished."""
+    """Subscribes to a vehicle's data and writes it to ``path`` until finished.
 
-    def __init__(self, stack: Stack, path: Path, session: zenoh.Session, info: dict) -> None:
+    ``identity`` is the name of the token and acknowledgements (``recorder``, the one the
+    primary waits for); ``None`` records silently, for an owner that calls ``close``.
+    """
+
+    def __init__(
+        self,
+        stack: Stack,
+        path: Path,
+        session: zenoh.Session,
+        info: dict,
+        identity: str | None = RECORDER,
+    ) -> None:
         self.stack = stack
         self.vehicle = stack.vehicle
         self.info = info
@@ -98,15 +115,22 @@ class Recorder:
         self.warp = float(info.get("warp") or 1.0)
         self.epoch = int(info["epoch_ns"])
         self.finish_request: dict | None = None
+        self.summary: dict[str, Any] = {}
+        """What ``_close`` found: messages, seq gaps, what was missing at the end, the path."""
         self.done = threading.Event()
         self._writer = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._writer.start()
-        self._subs = [
-            session.declare_subscriber(keys.all_data(self.vehicle), self._on_data),
-            session.declare_subscriber(keys.clock(self.vehicle, "finish"), self._on_finish),
-        ]
-        self._ack = transport.reliable_publisher(session, keys.ack(self.vehicle, RECORDER))
-        self._token = session.liveliness().declare_token(keys.node_token(self.vehicle, RECORDER))
+        self._subs = [session.declare_subscriber(keys.all_data(self.vehicle), self._on_data)]
+        self._ack: zenoh.Publisher | None = None
+        self._token: zenoh.LivelinessToken | None = None
+        if identity is not None:
+            self._subs.append(
+                session.declare_subscriber(keys.clock(self.vehicle, "finish"), self._on_finish)
+            )
+            self._ack = transport.reliable_publisher(session, keys.ack(self.vehicle, identity))
+            self._token = session.liveliness().declare_token(
+                keys.node_token(self.vehicle, identity)
+            )
 
     def now(self) -> int:
         """Receive time in the run's clock domain [ns]. In lockstep the run time is the latest
@@ -130,6 +154,14 @@ class Recorder:
 
     def _on_finish(self, sample: zenoh.Sample) -> None:
         self.queue.put(("@finish", sample.payload.to_bytes(), 0, None))
+
+    def close(self, expect: dict[str, int], timeout: float) -> dict[str, Any]:
+        """Drain until every topic of ``expect`` reached its last seq (or ``timeout`` [s] of
+        wall time passed), finish the file and return the summary."""
+        stop = json.dumps({"expect": expect, "timeout": timeout}).encode()
+        self.queue.put(("@finish", stop, 0, None))
+        self.done.wait()
+        return self.summary
 
     def _drain(self) -> None:
         prefix = len(keys.ROOT) + len(self.vehicle) + 2
@@ -178,17 +210,15 @@ class Recorder:
         have = self.log.last_seqs()
         missing = {t: s - have.get(t, -1) for t, s in expect.items() if have.get(t, -1) < s}
         self.log.finish({"unparsed": self.unparsed, "missing_at_end": missing})
-        self._ack.put(
-            json.dumps(
-                {
-                    "final": True,
-                    "messages": self.log.count,
-                    "seq_gaps": self.log.seq_gaps,
-                    "missing_at_end": missing,
-                    "path": str(self.log.path),
-                }
-            )
-        )
+        self.summary = {
+            "final": True,
+            "messages": self.log.count,
+            "seq_gaps": self.log.seq_gaps,
+            "missing_at_end": missing,
+            "path": str(self.log.path),
+        }
+        if self._ack is not None:
+            self._ack.put(json.dumps(self.summary))
         self.done.set()
 
 

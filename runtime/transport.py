@@ -2,18 +2,37 @@
 
 Multicast scouting is off by default and endpoints are explicit. The orchestrator opens a
 router-mode session on ``zenoh.listen``; nodes, the recorder and the tools connect to it as
-clients. Zenoh's own keys (TLS, user/password, access control) pass through ``zenoh.config``.
+clients. A satellite (``hil up --only ... --connect PRIMARY``) opens a router of its own on a
+local endpoint, linked router-to-router to the primary's, and its nodes are clients of that
+local router: when the link between the hosts is cut, each side keeps its local traffic.
+Zenoh's own keys (TLS, user/password, access control) pass through ``zenoh.config`` into every
+session, and through ``zenoh.router`` into the router's session only (the user dictionary and
+the access-control policy belong to the router, not to its clients).
+
+Identities: with ``zenoh.credentials`` naming a file of ``user:password`` lines (Zenoh's own
+dictionary format), a client session logs in as the user ``zenoh.identity`` (``hil node NAME``
+sets it to the node's name, ``hil record`` to ``recorder``), with that user's password from the
+file. Passwords so never appear in the stack file, on a command line or in a run's metadata.
 """
 
 from __future__ import annotations
 
 import json
+import socket
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import zenoh
 
+from runtime.config import ConfigError
+
 _logging_ready = False
+
+ROUTER_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
+"""How a router re-dials the routers it connects to: first after 0.1 s, then at most every
+second, for ever. A satellite's router so rejoins the primary's within a second of a healed
+partition; a client instead gives up after 10 s and exits (its router is local and stays)."""
 
 
 def _merge(base: dict, extra: Mapping[str, Any]) -> dict:
@@ -59,9 +78,38 @@ def session_config(
         conf["listen"] = {"endpoints": list(listen)}
     else:
         conf["listen"] = {"endpoints": []}
-    if connect:
+    if connect and mode == "router":
+        conf["connect"] = {
+            "endpoints": list(connect),
+            "timeout_ms": -1,
+            "exit_on_failure": False,
+            "retry": dict(ROUTER_RETRY),
+        }
+    elif connect:
         conf["connect"] = {"endpoints": list(connect), "timeout_ms": 10000, "exit_on_failure": True}
-    return _merge(conf, section.get("config", {}))
+    _merge(conf, section.get("config", {}))
+    if mode == "router":
+        _merge(conf, section.get("router", {}))
+    elif section.get("credentials"):
+        identity = section.get("identity")
+        if not identity:
+            raise ConfigError("zenoh.identity: zenoh.credentials is set, but not who this is")
+        password = password_of(Path(section["credentials"]), identity)
+        _merge(conf, {"transport": {"auth": {"usrpwd": {"user": identity, "password": password}}}})
+    return conf
+
+
+def password_of(path: Path, user: str) -> str:
+    """The password of ``user`` in a file of ``user:password`` lines (Zenoh's dictionary)."""
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as error:
+        raise ConfigError(f"zenoh.credentials: {path}: {error.strerror}") from None
+    for line in lines:
+        name, sep, password = line.partition(":")
+        if sep and name == user:
+            return password
+    raise ConfigError(f"zenoh.credentials: no user {user!r} in {path}")
 
 
 def open_session(conf: dict) -> zenoh.Session:
@@ -73,9 +121,21 @@ def open_session(conf: dict) -> zenoh.Session:
     return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
 
 
-def router(section: Mapping[str, Any], listen: list[str] | None = None) -> zenoh.Session:
-    """The orchestrator's router-mode session, listening on ``zenoh.listen``."""
-    return open_session(session_config(section, "router", listen=listen or section["listen"]))
+def router(
+    section: Mapping[str, Any], listen: list[str] | None = None, connect: list[str] | None = None
+) -> zenoh.Session:
+    """The orchestrator's router-mode session, listening on ``zenoh.listen`` (or ``listen``);
+    with ``connect``, also linked to those routers, retrying for ever (``ROUTER_RETRY``)."""
+    return open_session(
+        session_config(section, "router", listen=listen or section["listen"], connect=connect)
+    )
+
+
+def free_local_endpoint() -> str:
+    """A loopback TCP endpoint on a port the kernel has just handed out (and freed again)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
 def client(section: Mapping[str, Any], connect: list[str] | None = None) -> zenoh.Session:
