@@ -31,6 +31,11 @@ class Navigation(Node):
     continuous signal, and the measured u_r, v_r, r. ``nav/current`` carries the current the
     controller uses (the observer estimate through the optional smoother of observer.py, with
     its analytic derivative), V^_c, a continuous phi^_c (Lemma 3.2) and the residuals x~, y~.
+
+    Between fixes the observer dead-reckons, but not for ever: when heading, velocity or yaw
+    rate are older than ``stale``, or the last fix older than ``fix_timeout``, nothing is
+    published, so that the controller and the supervisor see navigation as lost (failsafe)
+    instead of steering on held values.
     """
 
     PARAMS = {
@@ -48,6 +53,16 @@ class Navigation(Node):
             },
             "smoother_omega": number(
                 "current smoother bandwidth [rad/s]; 0: none", 0.05, minimum=0
+            ),
+            "stale": number(
+                "age of heading, velocity or yaw rate that stops the estimate [s]",
+                0.5,
+                exclusive_minimum=0,
+            ),
+            "fix_timeout": number(
+                "age of the last position fix that stops the estimate [s]",
+                5.0,
+                exclusive_minimum=0,
             ),
         },
     }
@@ -68,6 +83,11 @@ class Navigation(Node):
     def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
         pos, head, vel, gyro = (inputs[topic] for topic in SENSOR_TOPICS)
         if pos is None or head is None or vel is None or gyro is None:
+            return {}
+        stale, fix_timeout = self.params["stale"], self.params["fix_timeout"]
+        if t - self.stamp_time(pos) > fix_timeout or any(
+            t - self.stamp_time(m) > stale for m in (head, vel, gyro)
+        ):
             return {}
         fix = pos["seq"] != self.fix_seq
         self.fix_seq = pos["seq"]

@@ -37,6 +37,9 @@ RESUME_WITHIN_S = 4.0
 (``transport.ROUTER_RETRY``), then the first command crosses."""
 LEASE_S = 1.0
 """``zenoh.lease_ms``: a cut link is declared dead (tokens gone) about this long after."""
+FAILSAFE_WITHIN_S = 2.0
+"""Cut -> the satellite's supervisor in failsafe: navigation stops once its inputs are older
+than its ``stale`` (0.5 s), then nav/state goes stale for the supervisor (0.5 s)."""
 
 
 def test_a_router_redials_for_ever_a_client_gives_up():
@@ -271,6 +274,8 @@ def test_cut_link_failsafe_then_resume(pair, tmp_path):
     kept = [m for t, m in statuses if t_cut < t < t_restore]
     assert len(kept) >= 0.8 * 5 * (t_restore - t_cut), "the satellite lost its local traffic"
     failsafe = next((t for t, m in statuses if t > t_cut and m["state"] == "failsafe"), None)
+    assert failsafe is not None, "the satellite's supervisor never went failsafe during the cut"
+    assert failsafe - t_cut < FAILSAFE_WITHIN_S, failsafe - t_cut
     final = statuses[-1][1]
     assert final["state"] == "running", final
     assert final["sigma"] >= next(m for t, m in statuses if t < t_cut)["sigma"]
@@ -286,8 +291,8 @@ def test_cut_link_failsafe_then_resume(pair, tmp_path):
         f"cut -> remote nodes lost on health/nodes: "
         f"{min(t for t, m in health if m['event'] == 'lost') - t_cut:.2f} s\n"
         f"cut -> satellite mission/status failsafe: "
-        + (f"{failsafe - t_cut:.2f} s" if failsafe is not None else "never (nav/state fresh)")
-        + f"\nrestore -> thrust again: {t_thrust - t_restore:.2f} s\n"
+        f"{failsafe - t_cut:.2f} s\n"
+        f"restore -> thrust again: {t_thrust - t_restore:.2f} s\n"
         f"restore -> remote nodes back on health/nodes: "
         f"{max(t for t, m in health if m['event'] == 'back') - t_restore:.2f} s\n"
         f"restore -> sensors/position at the satellite: "
