@@ -140,6 +140,8 @@ class Binding:
         self._durations: list[float] = []
         self._window_steps = 0
         self._next_stats_ns = 0
+        self.last_step_ns: int | None = None
+        """Run time of the last step [ns]."""
 
     @property
     def epoch_ns(self) -> int:
@@ -201,6 +203,7 @@ class Binding:
         duration = time.perf_counter() - started
         self.steps += 1
         self._window_steps += 1
+        self.last_step_ns = t_rel_ns
         self._lateness.append(lateness_s)
         self._durations.append(duration)
         if origins:
@@ -235,6 +238,15 @@ class Binding:
             self._next_stats_ns = (t_rel_ns // period_ns + 1) * period_ns
             return t_rel_ns > 0
         return False
+
+    def final_stats(self, period_ns: int) -> Outgoing | None:
+        """Statistics of the unfinished last window, so that the rejects and overruns of a run's
+        last seconds reach the recording too (None when no step was taken since the last)."""
+        if not self._window_steps or self.last_step_ns is None:
+            return None
+        window_start = self._next_stats_ns - period_ns
+        window_s = max(self.last_step_ns - window_start, self.period_ns) / NS
+        return self.stats(self.last_step_ns, window_s)
 
     def stats(self, t_rel_ns: int, window_s: float) -> Outgoing:
         """Encode this node's statistics for the last window and start a new one."""

@@ -104,6 +104,10 @@ class NodeProcess:
         self._publish(out, self.binding.epoch_ns + t_rel)
 
     def _final_ack(self) -> None:
+        """Publish the last window's statistics, then tell the orchestrator what was sent."""
+        final = self.binding.final_stats(self.stats_period_ns)
+        if final is not None:
+            self._publish([final], self.binding.epoch_ns + self.binding.last_step_ns)
         self._ack.put(json.dumps({"final": True, "seqs": self.binding.last_seqs()}))
 
     def run_lockstep(self) -> int:

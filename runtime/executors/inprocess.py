@@ -76,6 +76,12 @@ def run(
                 progress(t_ns / NS)
                 next_progress += 10 * NS
             t_ns += base
+        for binding in bindings:
+            final = binding.final_stats(stats_period)
+            if final is not None and recorder is not None:
+                topic, data, seq = final
+                t_abs = epoch_ns + binding.last_step_ns
+                recorder.write(topic, "hil.NodeStats", data, t_abs, t_abs, seq)
     finally:
         for binding in bindings:
             binding.node.close()

@@ -22,6 +22,8 @@ from google.protobuf import descriptor_pb2, descriptor_pool
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from hil_testkit import LiveHil, listen, pick_port
 
+from runtime import config as config_mod
+from runtime.cli import find_config
 from runtime.codec import builtin_schema_dir
 
 TYPES = sorted(p.stem.split(".", 1)[1] for p in builtin_schema_dir().glob("foxglove.*.json"))
@@ -180,10 +182,18 @@ def test_live_server_advertises_and_delivers_every_topic(tmp_path) -> None:
         assert topic in topics, sorted(topics)
     assert topics["viz/scene"]["schemaName"] == "foxglove.SceneUpdate"
     assert topics["nav/state"]["schemaName"] == "auv.NavState"
-    silent = sorted(ch["topic"] for cid, ch in channels.items() if cid not in messages)
-    assert not silent, f"no message on {silent}"
+    stack = config_mod.load(find_config("waypoints_current"))
+    on_event = {topic for topic, port in stack.topics().items() if port.rate is None}
+    silent = sorted(
+        ch["topic"]
+        for cid, ch in channels.items()
+        if cid not in messages and ch["topic"] not in on_event
+    )
+    assert not silent, f"no message on {silent} (event-only topics: {sorted(on_event)})"
     for cid, ch in channels.items():
         assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        if cid not in messages:
+            continue  # an event-only topic that had no event in this run
         schema = json.loads(ch["schema"])
         stamp, payload = messages[cid][0]
         message = json.loads(payload)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import json
+import time
 
 import jsonschema
 import pytest
@@ -50,6 +51,7 @@ def test_bad_payloads_are_dropped_counted_and_harmless(tmp_path, port):
                 )
                 for _, payload, _ in MALFORMED_SIGNALS:
                     pub.put(payload)
+                time.sleep(0.5)  # closing right after a put can drop what is still in flight
                 pub.undeclare()
         stdout, stderr = up.communicate(timeout=DURATION_S + 60)
     finally:
