@@ -64,6 +64,7 @@ from runtime.executors import (
 from runtime.node import NS
 from runtime.process import query_info
 from runtime.recorder import RECORDER, Recorder
+from runtime.schema import Check, Invalid, compile_schema
 from runtime.status import StatusBoard
 
 log = logging.getLogger("hil.up")
@@ -133,6 +134,51 @@ class NodeHealth:
             "since": self.since,
             "reason": self.reason[:200],
         }
+
+
+_SEQS = {"type": "object", "additionalProperties": True}
+_ACK = compile_schema(
+    {
+        "type": "object",
+        "properties": {
+            "k": {"type": "integer", "minimum": 0},
+            "final": {"type": "boolean"},
+            "seqs": _SEQS,
+            "stop": {"type": "array", "minItems": 2, "maxItems": 2},
+        },
+    },
+    "ack",
+)
+_REQUEST = compile_schema(
+    {
+        "type": "object",
+        "properties": {
+            "node": {"type": "string"},
+            "ok": {"type": "boolean"},
+            "reason": {"type": "string", "maxLength": 500},
+        },
+        "required": ["ok", "reason"],
+    },
+    "request",
+)
+
+
+def _plumbing(sample: zenoh.Sample, check: Check, what: str) -> dict | None:
+    """A runtime control message (ack, stop request) parsed and checked, or None: anyone on the
+    network can publish on these keys, so a malformed one is logged and dropped, never raised."""
+    try:
+        message = json.loads(sample.payload.to_bytes())
+        check(message, "")
+        seqs = message.get("seqs", {})
+        if not all(isinstance(k, str) and type(v) is int for k, v in seqs.items()):
+            raise Invalid("seqs", "expected topic -> integer")
+        stop = message.get("stop")
+        if stop is not None and not (type(stop[0]) is bool and isinstance(stop[1], str)):
+            raise Invalid("stop", "expected [ok, reason]")
+    except (ValueError, UnicodeDecodeError, AttributeError) as error:
+        log.warning("dropped a malformed %s on %s: %s", what, sample.key_expr, error)
+        return None
+    return message
 
 
 @dataclass
@@ -272,10 +318,16 @@ class Orchestrator:
                 f"from t = {fault['start']:g} s", "fault": fault}  # fmt: skip
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
-        self.acks.put((keys.node_of_token(str(sample.key_expr)), sample.payload.to_bytes()))
+        name = keys.node_of_token(str(sample.key_expr))
+        ack = _plumbing(sample, _ACK, f"acknowledgement from {name}")
+        if ack is None or not (name == RECORDER or (name in self.stack.nodes and "seqs" in ack)):
+            return
+        self.acks.put((name, ack))
 
     def _on_request(self, sample: zenoh.Sample) -> None:
-        self.requests.put(json.loads(sample.payload.to_bytes()))
+        request = _plumbing(sample, _REQUEST, "stop request")
+        if request is not None:
+            self.requests.put(request)
 
     def _on_info(self, query: zenoh.Query) -> None:
         query.reply(keys.clock(self.vehicle, "info"), json.dumps(self.info))
@@ -510,7 +562,7 @@ class Orchestrator:
                             t / NS,
                         )
                     continue
-                ack = json.loads(data)
+                ack = data
                 if ack.get("final"):
                     continue
                 due.discard(name)
@@ -660,7 +712,7 @@ class Orchestrator:
             except queue.Empty:
                 nodes = {n for n in nodes if self.children[n].popen.poll() is None}
                 continue
-            ack = json.loads(data)
+            ack = data
             if ack.get("final") and name != RECORDER:
                 finals[name] = ack
         while True:  # final acks of nodes that had exited before the loop above looked
@@ -668,7 +720,7 @@ class Orchestrator:
                 name, data = self.acks.get_nowait()
             except queue.Empty:
                 break
-            ack = json.loads(data)
+            ack = data
             if ack.get("final") and name != RECORDER:
                 finals[name] = ack
         expect = dict(self.expect)
@@ -684,7 +736,7 @@ class Orchestrator:
                     if self.children[RECORDER].popen.poll() is not None:
                         break
                     continue
-                ack = json.loads(data)
+                ack = data
                 if name == RECORDER and ack.get("final"):
                     details["recorder"] = ack
                     break
