@@ -26,7 +26,7 @@ from hil_testkit import (
 )
 from process_kit import stop_up
 
-from runtime.codec import Registry
+from runtime.codec import Registry, stamp_ns
 from runtime.config import load
 
 pytestmark = pytest.mark.slow
@@ -96,7 +96,8 @@ def test_garbage_on_every_input_keeps_the_rate(tmp_path):
         rates = sorted(w["rate_hz"] for w in stats[1:-1])  # whole windows, under the garbage
         assert rates[len(rates) // 2] == pytest.approx(nominal, abs=1), (name, rates)
         assert rates[0] >= 0.85 * nominal, (name, rates)  # no window starves
-        assert abs(last["steps"] - nominal * len(stats)) <= 0.03 * nominal * len(stats), last
+        run_s = (stamp_ns(last) - stamp_ns(stats[0])) / 1e9 + 1.0  # the first window is 1 s
+        assert abs(last["steps"] - nominal * run_s) <= 0.03 * nominal * run_s, last
     cmd_type = registry.get("auv.ThrusterCmd")
     commands = [registry.decode(cmd_type.name, m) for m in rec.payloads("thrusters/cmd")]
     own = [m for m in commands if isinstance(m, dict) and m["stamp"] != stamp]
