@@ -27,8 +27,9 @@ from runtime.cli import find_config
 from runtime.codec import builtin_schema_dir
 
 TYPES = sorted(p.stem.split(".", 1)[1] for p in builtin_schema_dir().glob("foxglove.*.json"))
-SUBPROTOCOLS = ["foxglove.websocket.v1", "foxglove.sdk.v1"]
-"""The protocol's original name, and the one foxglove-sdk 0.30 servers answer with."""
+V1 = "foxglove.websocket.v1"
+SDK_V1 = "foxglove.sdk.v1"
+"""The protocol's name, and the name newer Foxglove clients offer first for the same protocol."""
 
 _NUMBER = {FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT}
 _STRING = {FieldDescriptor.TYPE_STRING, FieldDescriptor.TYPE_BYTES}
@@ -114,13 +115,15 @@ def test_the_comparison_catches_a_wrong_field() -> None:
         assert_matches(sdk_descriptor("PoseInFrame"), schema, "PoseInFrame")
 
 
-async def watch(port: int, seconds: float) -> tuple[str, dict[int, dict], dict[int, list]]:
+async def watch(
+    port: int, seconds: float, subprotocols: tuple[str, ...] = (V1,)
+) -> tuple[str, dict[int, dict], dict[int, list]]:
     """Connect, subscribe to every advertised channel, and collect messages for ``seconds``."""
     deadline = time.monotonic() + 60
     while True:
         try:
             ws = await websockets.connect(
-                f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None
+                f"ws://127.0.0.1:{port}", subprotocols=list(subprotocols), max_size=None
             )
             break
         except OSError:
@@ -176,7 +179,7 @@ def test_live_server_advertises_and_delivers_every_topic(tmp_path) -> None:
         assert up.wait(120) == 0, up.text()
     finally:
         up.kill()
-    assert subprotocol in SUBPROTOCOLS
+    assert subprotocol == V1
     topics = {ch["topic"]: ch for ch in channels.values()}
     for topic in ("nav/state", "thrusters/cmd", "control/debug", "viz/scene", "viz/pose"):
         assert topic in topics, sorted(topics)
@@ -221,3 +224,42 @@ def test_layout_names_only_topics_and_fields_that_exist() -> None:
         assert topic in types, path
         if name:
             assert name in registry.get(types[topic]).schema["properties"], path
+
+
+def test_bridge_speaks_both_protocol_names_and_refuses_others() -> None:
+    """No stack needed: the server itself, a real client, a message through a subscription."""
+    from runtime.foxglove_bridge import FoxgloveBridge
+
+    schema = (builtin_schema_dir() / "demo.Signal.json").read_bytes()
+    bridge = FoxgloveBridge({"signal/raw": ("demo.Signal", schema)}, port=pick_port())
+    payload = b'{"stamp":{"sec":1,"nsec":5},"seq":0,"value":0.5}'
+
+    async def one(subprotocol: str) -> tuple[str, dict, bytes]:
+        async with websockets.connect(
+            f"ws://127.0.0.1:{bridge.port}", subprotocols=[subprotocol]
+        ) as ws:
+            info = json.loads(await ws.recv())
+            advertise = json.loads(await ws.recv())
+            (channel,) = advertise["channels"]
+            await ws.send(
+                json.dumps(
+                    {"op": "subscribe", "subscriptions": [{"id": 7, "channelId": channel["id"]}]}
+                )
+            )
+            await asyncio.sleep(0.2)
+            bridge.publish("signal/raw", payload, 1_000_000_005)
+            frame = await asyncio.wait_for(ws.recv(), 5.0)
+            assert info["op"] == "serverInfo" and channel["schemaName"] == "demo.Signal"
+            return ws.subprotocol, channel, frame
+
+    try:
+        for name in (V1, SDK_V1):
+            subprotocol, channel, frame = asyncio.run(one(name))
+            assert subprotocol == name
+            assert frame[0] == 0x01 and struct.unpack_from("<IQ", frame, 1) == (7, 1_000_000_005)
+            assert frame[13:] == payload
+            jsonschema.validate(json.loads(frame[13:]), json.loads(channel["schema"]))
+        with pytest.raises(websockets.InvalidStatus):
+            asyncio.run(one("some.other.protocol"))
+    finally:
+        bridge.close()
