@@ -296,7 +296,7 @@ def run(scenario: dict[str, Any], seed: int, noise: bool) -> dict[str, Any]:
 
 
 def _check(sc: dict[str, Any], f: dict[str, Any], noise: bool) -> list[str]:
-    """Acceptance criteria of the brief; returns failures (empty: pass)."""
+    """The closed-loop criteria (see tests/nodes/test_scenarios.py); returns failures."""
     fails = []
     positioning = len(sc["waypoints"]) == 1
     if not noise:

@@ -14,7 +14,7 @@ A step passes when the MCAP holds every message, seq has zero gaps, the achieved
 the publish stamps in the file) is within 1 % of the offered rate, and the recorder finished
 draining within ``--lag`` seconds of the last message (so it kept up, not only buffered).
 Rates are probed for ``--probe`` seconds each, upward until one fails; the best passing rate
-is then held for ``--hold`` seconds (30, as the issue asks) and verified the same way.
+is then held for ``--hold`` seconds (30 by default) and verified the same way.
 """
 
 from __future__ import annotations

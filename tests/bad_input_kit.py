@@ -36,7 +36,7 @@ HUGE = "__HUGE__"
 """Placeholder replaced by the literal ``1e999`` (parses to inf) in the encoded text."""
 
 EXAMPLES: collections.Counter = collections.Counter()
-"""Hypothesis examples run per ``stack/node/topic``, for the closing note."""
+"""Hypothesis examples run per ``stack/node/topic``, printed at the end of the run."""
 
 KINDS = (
     "valid",

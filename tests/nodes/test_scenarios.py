@@ -1,6 +1,6 @@
 """The paper's five runs and their noiseless twins, judged from the MCAP each run wrote.
 
-Acceptance of the closed-loop issue: noiseless runs converge tightly (positioning within 0.5 m,
+What the closed loop must do: noiseless runs converge tightly (positioning within 0.5 m,
 heading within 5 deg of phi_c + pi, u_r within 0.02 m/s of Vc, V^c within 2 %; way-point runs
 visit every ball in order and end within 0.5 m); runs with the paper's noise keep the
 positioning-with-current mean distance over the last 100 s below 1 m and visit every ball.

@@ -1,4 +1,4 @@
-"""Acceptance 1: executor 1 (``hil sim``) and executor 2 (``hil up --clock lockstep``) agree.
+"""Executor 1 (``hil sim``) and executor 2 (``hil up --clock lockstep``) agree.
 
 Same config, seed and epoch give the same stream on every data topic: same count, same order,
 same payload bytes. ``stats/*`` carries wall-clock diagnostics, so it is only checked to exist.

@@ -1,7 +1,7 @@
 """Health: restart policies with back-off, failsafe within a bounded time, and resume.
 
 Real ``hil up`` runs on loopback in real time; nodes are killed with SIGKILL and the run's MCAP
-is judged afterwards. The closing-note figures (SIGKILL of the controller to zero thrust at
+is judged afterwards. The figures (SIGKILL of the controller to zero thrust at
 the thrusters, and time to restart) are printed from here.
 """
 

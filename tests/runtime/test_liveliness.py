@@ -1,4 +1,4 @@
-"""Acceptance 3: a node killed with SIGKILL is reported by the orchestrator within 1 s, and
+"""A node killed with SIGKILL is reported by the orchestrator within 1 s, and
 ``hil up`` exits non-zero, in real time and in lockstep (where a dead node must not leave the
 barrier waiting for its acknowledgement).
 """

@@ -1,4 +1,4 @@
-"""Acceptance 7: a lockstep throughput figure, for the closing note (not a benchmark).
+"""A lockstep throughput figure, printed for the record (not a benchmark).
 
 ``hil up demo --duration 200 --no-record`` is 10,000 ticks of 20 ms; the figure printed is
 ticks per wall-clock second of the whole command (start-up and shutdown included) and of the

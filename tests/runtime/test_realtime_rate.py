@@ -1,4 +1,4 @@
-"""Acceptance 2: in real time a 50 Hz loop holds its rate over 20 s.
+"""In real time a 50 Hz loop holds its rate over 20 s.
 
 ``hil up demo --clock realtime --duration 20`` (sink stop_after raised so the duration ends it):
 the MCAP holds about 1000 ``signal/raw`` messages (+-1 %), every seq of every topic, and the

@@ -1,4 +1,4 @@
-"""Acceptance 5: the recorder's MCAP reads back complete and self-describing.
+"""The recorder's MCAP reads back complete and self-describing.
 
 Every published seq is present (0..N-1 per topic, in order, no gaps), the metadata records
 run, config, graph, versions, host and recording are there, chunks are zstd, channels are

@@ -1,4 +1,4 @@
-"""Acceptance 4: malformed payloads on every input, from a foreign Zenoh client during a real-time
+"""Malformed payloads on every input, from a foreign Zenoh client during a real-time
 run, are dropped and counted, and the nodes keep their rate; the run still ends 0.
 
 A raw zenoh-python client publishes one payload of each bad kind (not JSON, wrong type, missing
