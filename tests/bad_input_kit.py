@@ -377,8 +377,8 @@ def check_example(
 
 
 def report_examples(config: Any, prefix: str) -> None:
-    """Print the examples run per input whose key starts with ``prefix`` (for the closing
-    note), past pytest's output capture."""
+    """Print the examples run per input whose key starts with ``prefix``, past pytest's
+    output capture."""
     capture = config.pluginmanager.getplugin("capturemanager")
     with capture.global_and_fixture_disabled():
         print(f"\nhypothesis examples per input ({prefix}*):")
