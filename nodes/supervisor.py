@@ -89,6 +89,7 @@ class Supervisor(Node):
             self.cmd_stale = self.params["stale_periods"] / rate_hz
             self.declare_input("thrusters/cmd", "auv.ThrusterCmd")
         self.declare_input(keys.HEALTH, "hil.NodeHealth")
+        self.declare_input("bridge/status", "auv.BridgeStatus")
         self.health_stale = 1.0
         """A health report older than this [s] is ignored (orchestrator out of reach)."""
         waypoints = self.params["waypoints"]
@@ -122,6 +123,16 @@ class Supervisor(Node):
         self.state = "complete" if ok else "aborted"
         self.reason = reason
         self.request_stop(ok, reason)
+
+    def thruster_note(self, t: float, bridge: dict | None) -> str:
+        """What the thrusters say when they are not simply armed and commanded (their watchdog
+        zeroing thrust, an e-stop, disarmed, no device), for mission/status; else ''."""
+        if bridge is None or t - self.stamp_time(bridge) > self.params["stale"]:
+            return ""
+        if bridge["state"] == "armed" and not bridge["watchdog"]:
+            return ""
+        flags = "watchdog, zero thrust" if bridge["watchdog"] else "zero thrust"
+        return f"; thrusters {bridge['state']} ({flags}): {bridge['reason']}"
 
     def unhealthy(self, t: float, inputs: Mapping[str, dict | None]) -> str | None:
         """Why a watched node counts as lost (liveliness, or its output stale), else None."""
@@ -164,6 +175,7 @@ class Supervisor(Node):
             self.reason = f"heading for way-point {sw.sigma + 1} of {sw.n}"
             self._judge(t, distance)
         i = sw.sigma
+        reason = self.reason + self.thruster_note(t, inputs["bridge/status"])
         return {
             "mission/target": {
                 "sigma": i,
@@ -175,7 +187,7 @@ class Supervisor(Node):
             },
             "mission/status": {
                 "state": self.state,
-                "reason": self.reason,
+                "reason": reason[:200],
                 "sigma": i,
                 "distance": distance,
                 "reached": list(self.reached),

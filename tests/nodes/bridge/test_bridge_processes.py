@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import Device, hil_argv
+from bridge_kit import Device, hil_argv
 
 from nodes.bridge.thrustmap import ThrustMap
 from runtime import keys, transport

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import Device, hil_argv
+from bridge_kit import Device, hil_argv
 from hil_testkit import node_pid, pick_port
 
 CONFIGS = Path(__file__).resolve().parents[3] / "configs"

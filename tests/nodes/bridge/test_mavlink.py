@@ -7,7 +7,7 @@ import time
 
 import pytest
 from ardusub_peer import ArduSubPeer
-from conftest import Driver, bridge_stack
+from bridge_kit import Driver, bridge_stack
 
 from nodes.bridge.thrustmap import ThrustMap
 

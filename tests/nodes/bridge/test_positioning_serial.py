@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from conftest import Device, hil_argv
+from bridge_kit import Device, hil_argv
 
 CONFIGS = Path(__file__).resolve().parents[3] / "configs"
 

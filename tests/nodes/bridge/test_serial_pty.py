@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import Device, Driver, bridge_stack
+from bridge_kit import Device, Driver, bridge_stack
 
 from nodes.bridge.thrustmap import ThrustMap
 

@@ -1,0 +1,162 @@
+"""Helpers of the bridge tests: the device emulator as a process, a real-time node driver."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from runtime import config
+
+NS = 1_000_000_000
+
+
+def hil_argv() -> list[str]:
+    script = Path(sys.executable).with_name("hil")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "runtime.cli"]
+
+
+class Device:
+    """``hil device-emulator --pty`` in its own process: commands on stdin, events in a log."""
+
+    def __init__(self, folder: Path, *extra: str) -> None:
+        self.link = folder / "ttyTHR0"
+        self.log = folder / "device.jsonl"
+        self.popen = subprocess.Popen(
+            [
+                *hil_argv(),
+                "device-emulator",
+                "--pty",
+                "--link",
+                str(self.link),
+                "--log",
+                str(self.log),
+                *extra,
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._got = threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+        self.wait_line("ready")
+
+    def _read(self) -> None:
+        for line in self.popen.stdout:
+            with self._got:
+                self.lines.append(line.strip())
+                self._got.notify_all()
+
+    def wait_line(self, text: str, timeout: float = 10.0) -> str:
+        deadline = time.monotonic() + timeout
+        with self._got:
+            while True:
+                for line in self.lines:
+                    if line == text or line.startswith(text + " "):
+                        self.lines.remove(line)
+                        return line
+                remaining = deadline - time.monotonic()
+                assert remaining > 0, f"device never said {text!r}: {self.lines}"
+                self._got.wait(remaining)
+
+    def send(self, command: str) -> None:
+        self.popen.stdin.write(command + "\n")
+        self.popen.stdin.flush()
+        self.wait_line(f"ok {command}")
+
+    def events(self, kind: str | None = None, after_ns: int = 0) -> list[dict]:
+        records = [json.loads(line) for line in self.log.read_text().splitlines() if line]
+        return [
+            r for r in records if (kind is None or r["event"] == kind) and r["t_ns"] >= after_ns
+        ]
+
+    def wait_event(self, kind: str, after_ns: int = 0, timeout: float = 2.0, **match) -> dict:
+        """The first ``kind`` event after ``after_ns`` whose fields equal ``match``."""
+        deadline = time.monotonic() + timeout
+        while True:
+            for record in self.events(kind, after_ns):
+                if all(record.get(k) == v for k, v in match.items()):
+                    return record
+            assert time.monotonic() < deadline, f"no {kind} {match} event: {self.events()[-5:]}"
+            time.sleep(0.01)
+
+    def stop(self) -> None:
+        if self.popen.poll() is None:
+            self.popen.terminate()
+            self.popen.wait(timeout=5)
+
+
+def bridge_stack(backend: str, **sections) -> dict:
+    """A one-node stack: the thruster node on ``backend`` in real time, maps scaled to 1500 N."""
+    thrusters = {
+        "backend": backend,
+        "rate": 50,
+        "left": {"map": "t200", "scale": 30.0},
+        "right": {"map": "t200", "scale": 30.0},
+        **sections,
+    }
+    return {"name": "bridge-test", "clock": {"mode": "realtime"}, "nodes": {"thrusters": thrusters}}
+
+
+class Driver:
+    """Steps one node on absolute wall-clock deadlines, as the real-time loop of a node process
+    does; the test plays the other nodes by handing in messages stamped with the wall clock."""
+
+    def __init__(self, stack: dict) -> None:
+        self.node = config.from_dict(stack).build("thrusters")
+        self.epoch_ns = time.time_ns()
+        self.node.epoch_ns = self.epoch_ns
+        self.period = 1.0 / self.node.rate
+        self.k = 0
+        self.inputs: dict[str, list[dict]] = {topic: [] for topic in self.node.inputs}
+        self.seq = 0
+        self.outputs: list[dict] = []
+
+    def message(self, topic: str, payload: dict, t_ns: int | None = None) -> int:
+        """Hand in ``payload`` on ``topic`` stamped now (or at wall time ``t_ns``)."""
+        t_ns = time.time_ns() if t_ns is None else t_ns
+        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        self.inputs[topic].append({"stamp": stamp, "seq": self.seq, **payload})
+        self.seq += 1
+        return t_ns
+
+    def command(self, thrust: list[float]) -> None:
+        self.message(
+            "thrusters/cmd", {"tau_u": 0.0, "tau_r": 0.0, "thrust": thrust, "failsafe": False}
+        )
+
+    def run(self, seconds: float, each: Callable[[Driver], None] | None = None) -> dict:
+        """Step for ``seconds``, calling ``each(self)`` before every step; the last outputs."""
+        end = self.k + round(seconds / self.period)
+        out: dict = {}
+        while self.k < end:
+            deadline = self.epoch_ns + round(self.k * self.period * NS)
+            delay = (deadline - time.time_ns()) / NS
+            if delay > 0:
+                time.sleep(delay)
+            if each is not None:
+                each(self)
+            t = self.k * self.period
+            visible = {  # the latest message stamped strictly before t, as the runtime gives
+                topic: next((m for m in reversed(ms) if self.node.stamp_time(m) < t), None)
+                for topic, ms in self.inputs.items()
+            }
+            out = self.node.step(t, visible)
+            self.outputs.append(out)
+            self.k += 1
+        return out
+
+    def status(self) -> dict:
+        """The latest bridge/status published."""
+        return next(o["bridge/status"] for o in reversed(self.outputs) if "bridge/status" in o)
+
+    def arm(self, arm: bool = True) -> None:
+        self.message("safety/arm", {"arm": arm, "source": "test"})
+
+    def close(self) -> None:
+        self.node.close()
