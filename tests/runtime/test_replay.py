@@ -21,7 +21,9 @@ from runtime.replay import live_outputs, load
 pytestmark = pytest.mark.slow
 
 DURATION = 20.0
-RATE = 4.0
+RATE = 1.0
+"""Replay at the recorded pace: the live controller then has a whole 40 ms period per step, so a
+loaded machine does not make it skip one (a skipped step changes every later command)."""
 INPUTS = ["nav/state", "nav/current", "mission/target"]
 
 
