@@ -154,47 +154,38 @@ def write_all(stack: Mapping[str, Any], path: Path, folder: Path) -> list[Path]:
     axes[0, 0].set_title(f"{name}: errors (Fig. 6 / 11)")
     save(fig, "errors")
 
+    def stacked(
+        t: Any,
+        rows: list[tuple[Any, str]],
+        title: str,
+        stem: str,
+        refs: tuple[tuple[int, float, str], ...] = (),
+    ) -> None:
+        """One panel per (values, label) against t; refs: (panel, value, label) dashed lines."""
+        fig, axes = plt.subplots(len(rows), 1, figsize=(7, 2.25 * len(rows)), sharex=True,
+                                 squeeze=False)  # fmt: skip
+        for ax, (values, label) in zip(axes[:, 0], rows, strict=True):
+            ax.plot(t, values, lw=1)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        for panel, value, label in refs:
+            axes[panel, 0].axhline(value, color="tab:red", ls="--", lw=0.8, label=label)
+            axes[panel, 0].legend(fontsize=8)
+        axes[-1, 0].set_xlabel("t [s]")
+        axes[0, 0].set_title(f"{name}: {title}")
+        save(fig, stem)
+
     if "forces" in s:
         f = s["forces"]
-        fig, axes = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
-        axes[0].plot(f["t"], f["tau_u"], lw=1)
-        axes[0].set_ylabel("tau_u [N]")
-        axes[1].plot(f["t"], f["tau_r"], lw=1)
-        axes[1].set_ylabel("tau_r [N m]")
-        for ax in axes:
-            ax.grid(alpha=0.3)
-        axes[-1].set_xlabel("t [s]")
-        axes[0].set_title(f"{name}: applied forces (Fig. 7 / 12)")
-        save(fig, "forces")
-
+        rows = [(f["tau_u"], "tau_u [N]"), (f["tau_r"], "tau_r [N m]")]
+        stacked(f["t"], rows, "applied forces (Fig. 7 / 12)", "forces")
     if "debug" in s:
         d = s["debug"]
-        fig, axes = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
-        axes[0].plot(d["t"], d["theta_error"], lw=1)
-        axes[0].set_ylabel("||Theta~||")
-        axes[1].plot(d["t"], d["theta_error_rel"], lw=1)
-        axes[1].set_ylabel("||Theta~ / Theta||")
-        for ax in axes:
-            ax.grid(alpha=0.3)
-        axes[-1].set_xlabel("t [s]")
-        axes[0].set_title(f"{name}: parameter estimation error (Fig. 8 / 13)")
-        save(fig, "theta_error")
-
+        rows = [(d["theta_error"], "||Theta~||"), (d["theta_error_rel"], "||Theta~ / Theta||")]
+        stacked(d["t"], rows, "parameter estimation error (Fig. 8 / 13)", "theta_error")
     if "current" in s:
         c = s["current"]
-        fig, axes = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
-        axes[0].plot(c["t"], c["V_c"], lw=1, label="V^c")
-        axes[0].axhline(V_c, color="tab:red", ls="--", lw=0.8, label="Vc")
-        axes[0].set_ylabel("V^c [m/s]")
-        axes[0].legend(fontsize=8)
-        axes[1].plot(c["t"], c["phi_c"], lw=1, label="phi^c")
-        if V_c > 0:
-            axes[1].axhline(phi_c, color="tab:red", ls="--", lw=0.8, label="phi_c")
-        axes[1].set_ylabel("phi^c [rad]")
-        axes[1].legend(fontsize=8)
-        for ax in axes:
-            ax.grid(alpha=0.3)
-        axes[-1].set_xlabel("t [s]")
-        axes[0].set_title(f"{name}: current estimate (Fig. 8 / 14)")
-        save(fig, "current")
+        refs = ((0, V_c, "Vc"), (1, phi_c, "phi_c")) if V_c > 0 else ()
+        rows = [(c["V_c"], "V^c [m/s]"), (c["phi_c"], "phi^c [rad]")]
+        stacked(c["t"], rows, "current estimate (Fig. 8 / 14)", "current", refs)
     return written
