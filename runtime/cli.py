@@ -9,10 +9,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
+import os
 import signal
 import sys
 import tempfile
 import time
+import traceback
 from importlib import resources
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -22,7 +25,8 @@ import yaml
 
 from runtime import config as config_mod
 from runtime.config import ConfigError, Stack
-from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, RunResult
+from runtime.errors import explain, require_mcap
+from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
 
 DEFAULT_SCENARIOS = ("waypoints_current", "demo")
 """``hil up`` with no argument runs the first of these that ships in configs/."""
@@ -30,7 +34,48 @@ DEFAULT_SCENARIOS = ("waypoints_current", "demo")
 COMMAND_GROUP = "auv_hil.commands"
 """Entry points that add subcommands: each is called with the subparsers to register on."""
 
+TOOL_CONNECT_TIMEOUT_S = 3.0
+"""How long the tools (topics, echo, fault, arm, estop) wait for a router [s], unless
+``HIL_CONNECT_TIMEOUT`` says otherwise: a person is waiting, and a local router answers in ms."""
+
 log = logging.getLogger("hil")
+
+
+class HilParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (and exit 2), for every subcommand."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_CONFIG, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _number(kind: type, low: float, high: float, what: str, low_open: bool = False):
+    """An argparse type: a ``kind`` number in [low, high] (or (low, high] when ``low_open``)."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not math.isfinite(value) or value < low or value > high or (low_open and value == low):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text}")
+        return value
+
+    parse.__name__ = what
+    return parse
+
+
+positive = _number(float, 0.0, math.inf, "a positive number", low_open=True)
+"""argparse type: a finite number > 0 (durations, timeouts, periods [s])."""
+non_negative = _number(float, 0.0, math.inf, "a number >= 0")
+"""argparse type: a finite number >= 0 (run times [s], speed factors)."""
+positive_int = _number(int, 1, math.inf, "a whole number >= 1")
+"""argparse type: an integer >= 1 (counts, divisors)."""
+non_negative_int = _number(int, 0, math.inf, "a whole number >= 0")
+"""argparse type: an integer >= 0 (seeds, epochs [ns])."""
+port = _number(int, 0, 65535, "a port number 0..65535")
+"""argparse type: a TCP port (0: any free one)."""
+probability = _number(float, 0.0, 1.0, "a probability in [0, 1]")
+"""argparse type: a probability."""
 
 
 def shipped_configs() -> dict[str, Path]:
@@ -230,6 +275,7 @@ def cmd_record(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from runtime.check import run_cli
 
+    require_mcap(Path(args.run))
     return run_cli(Path(args.run), args.spec, args.plots, args.json)
 
 
@@ -245,6 +291,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     def names(value: str | None) -> list[str]:
         return [n for n in (value or "").split(",") if n]
 
+    require_mcap(Path(args.run))
     options = ReplayOptions(
         rate=args.rate,
         topics=args.topics or None,
@@ -264,13 +311,20 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return run(Path(args.run), options)
 
 
-def _tool_session(args: argparse.Namespace):
+def tool_client(section: dict, connect: str | None):
+    """A tool's client session on the stack's router (or ``--connect``), giving up after
+    TOOL_CONNECT_TIMEOUT_S (or ``HIL_CONNECT_TIMEOUT``) with one line saying where it looked."""
     from runtime import transport
 
+    timeout = transport.connect_timeout(TOOL_CONNECT_TIMEOUT_S)
+    return transport.client(section, connect.split(",") if connect else None, timeout=timeout)
+
+
+def _tool_session(args: argparse.Namespace):
     section = {"listen": ["tcp/127.0.0.1:7447"]}
     if args.config:
         section = config_mod.load(find_config(args.config)).config["zenoh"]
-    return transport.client(section, args.connect.split(",") if args.connect else None)
+    return tool_client(section, args.connect)
 
 
 def cmd_topics(args: argparse.Namespace) -> int:
@@ -369,7 +423,7 @@ def foxglove_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--foxglove",
         nargs="?",
-        type=int,
+        type=port,
         const=8765,
         metavar="PORT",
         help="serve the Foxglove WebSocket protocol on 127.0.0.1 (default port 8765)",
@@ -377,12 +431,15 @@ def foxglove_arg(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = HilParser(
         prog="hil",
         description="Run, record, check and replay an AUV hardware-in-the-loop stack.",
         epilog="Quick start: `hil up` runs the paper's way-point mission with current.",
     )
     parser.add_argument("--log-level", default="INFO", help="logging level (default INFO)")
+    parser.add_argument(
+        "--debug", action="store_true", help="print the traceback of a failure (or HIL_DEBUG=1)"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     def stack_args(p: argparse.ArgumentParser, optional: bool = True) -> None:
@@ -392,7 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
                 nargs="?",
                 help=f"stack YAML or shipped config name (default: {DEFAULT_SCENARIOS[0]})",
             )
-        p.add_argument("--seed", type=int, help="override the stack seed")
+        p.add_argument("--seed", type=non_negative_int, help="override the stack seed")
         p.add_argument(
             "--set",
             action="append",
@@ -401,12 +458,14 @@ def build_parser() -> argparse.ArgumentParser:
         )
 
     def run_args(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--duration", type=float, help="run time limit [s]")
+        p.add_argument("--duration", type=positive, help="run time limit [s]")
         p.add_argument(
             "--record", metavar="PATH", help="MCAP output (default runs/<name>-<time>.mcap)"
         )
         p.add_argument("--no-record", action="store_true", help="do not record")
-        p.add_argument("--epoch-ns", type=int, help="time of t = 0 in the log [ns] (default: now)")
+        p.add_argument(
+            "--epoch-ns", type=non_negative_int, help="time of t = 0 in the log [ns] (default: now)"
+        )
 
     p = sub.add_parser("sim", help="run every node in this process (deterministic, no Zenoh)")
     stack_args(p)
@@ -430,7 +489,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ENDPOINTS",
         help="router endpoints (default zenoh.listen; a satellite's: a free loopback port)",
     )
-    p.add_argument("--status-period", type=float, default=1.0, help="status refresh [s]")
+    p.add_argument("--status-period", type=positive, default=1.0, help="status refresh [s]")
     foxglove_arg(p)
     p.set_defaults(func=cmd_up)
 
@@ -466,20 +525,25 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="republish a recorded run onto Zenoh")
     p.add_argument("run", help="the run's MCAP file")
     p.add_argument(
-        "--rate", type=float, default=1.0, help="speed factor (default 1; 0 = as fast as possible)"
+        "--rate",
+        type=non_negative,
+        default=1.0,
+        help="speed factor (default 1; 0 = as fast as possible)",
     )
     p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
     p.add_argument("--exclude", nargs="+", metavar="TOPIC", help="never replay these topics")
-    p.add_argument("--start", type=float, help="from this run time [s]")
-    p.add_argument("--end", type=float, help="up to this run time [s]")
+    p.add_argument("--start", type=non_negative, help="from this run time [s]")
+    p.add_argument("--end", type=non_negative, help="up to this run time [s]")
     p.add_argument("--loop", action="store_true", help="start over at the end")
     p.add_argument("--connect", metavar="ENDPOINTS", help="join this router instead of being one")
     p.add_argument("--listen", metavar="ENDPOINTS", help="router endpoints (default: recorded)")
     p.add_argument("--no-clock", action="store_true", help="do not serve @clock/info")
     p.add_argument("--wait-for", metavar="NAMES", help="wait for these live nodes before starting")
-    p.add_argument("--discover", type=float, default=1.0, help="look for live nodes this long [s]")
     p.add_argument(
-        "--lead", type=float, default=0.5, help="publish this far ahead of the clock [s]"
+        "--discover", type=non_negative, default=1.0, help="look for live nodes this long [s]"
+    )
+    p.add_argument(
+        "--lead", type=non_negative, default=0.5, help="publish this far ahead of the clock [s]"
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     foxglove_arg(p)
@@ -493,10 +557,10 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "echo":
             p.add_argument("key", help="a topic (e.g. nav/state) or a full key expression")
             p.add_argument("--vehicle", default="sirene", help="vehicle id for a bare topic")
-            p.add_argument("--count", type=int, help="stop after N messages")
-            p.add_argument("--timeout", type=float, help="stop after S seconds")
+            p.add_argument("--count", type=positive_int, help="stop after N messages")
+            p.add_argument("--timeout", type=positive, help="stop after S seconds")
         else:
-            p.add_argument("--duration", type=float, default=2.0, help="listen this long [s]")
+            p.add_argument("--duration", type=positive, default=2.0, help="listen this long [s]")
         p.add_argument("--config", help="take endpoints from this stack")
         p.add_argument(
             "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
@@ -508,14 +572,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--target", required=True, help="sensor name (position, ...) or thruster left/right/both"
     )
-    p.add_argument("--start", type=float, help="run time it begins [s] (default: now)")
-    p.add_argument("--duration", type=float, help="how long [s] (default: to the end)")
+    p.add_argument("--start", type=non_negative, help="run time it begins [s] (default: now)")
+    p.add_argument("--duration", type=positive, help="how long [s] (default: to the end)")
     p.add_argument("--offset", type=float, help="wrong: added to the value")
     p.add_argument("--scale", type=float, help="wrong: factor on the value")
-    p.add_argument("--divisor", type=int, help="slow: rate divided by this")
-    p.add_argument("--latency", type=float, help="delayed: latency [s]")
-    p.add_argument("--jitter", type=float, help="delayed: extra random latency up to this [s]")
-    p.add_argument("--p", type=float, help="intermittent: probability a sample is lost")
+    p.add_argument("--divisor", type=positive_int, help="slow: rate divided by this")
+    p.add_argument("--latency", type=non_negative, help="delayed: latency [s]")
+    p.add_argument(
+        "--jitter", type=non_negative, help="delayed: extra random latency up to this [s]"
+    )
+    p.add_argument("--p", type=probability, help="intermittent: probability a sample is lost")
     p.add_argument("--garbage", choices=("bytes", "types"), help="garbage: what goes out")
     p.add_argument("--vehicle", default="sirene", help="vehicle id (or take it from --config)")
     p.add_argument("--config", help="take endpoints and vehicle from this stack")
@@ -526,12 +592,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     for ep in entry_points(group=COMMAND_GROUP):
         ep.load()(sub)
+    for command in sub.choices.values():
+        command.add_argument(
+            "--debug", action="store_true", default=argparse.SUPPRESS, help="as hil --debug"
+        )
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Parse the command line and run the subcommand; config errors exit 2 with the key path."""
+    """Parse the command line and run the subcommand. The one error boundary: a failure a user
+    can meet is one line on stderr and its exit code (README); a bug is one line and exit 3;
+    the traceback only with ``--debug`` or ``HIL_DEBUG=1``."""
     args = build_parser().parse_args(argv)
+    debug = args.debug or os.environ.get("HIL_DEBUG", "") not in ("", "0")
     logging.basicConfig(
         level=args.log_level.upper(),
         stream=sys.stderr,
@@ -539,11 +612,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return args.func(args)
-    except ConfigError as error:
-        print(f"hil: config error: {error}", file=sys.stderr)
-        return EXIT_CONFIG
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
+    except Exception as error:  # the boundary: every subcommand's failures end here
+        known = explain(error)
+        if debug:
+            traceback.print_exc()
+        if known is None:
+            hint = "" if debug else " (a bug: run with --debug for the traceback)"
+            known = EXIT_RUNTIME, f"unexpected {type(error).__name__}: {error}{hint}"
+        code, message = known
+        print(f"hil: {message}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata,
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from runtime.errors import UnreadableRun, require_mcap
+
 CHUNK_SIZE = 262144
 """Chunk size of the rewritten file [bytes], the recorder's default."""
 
@@ -65,10 +67,6 @@ class Recovery:
         )
 
 
-class UnreadableRun(ValueError):
-    """The input is not an MCAP file at all (no magic, no header)."""
-
-
 def default_output(source: Path) -> Path:
     """``run.mcap`` -> ``run.recovered.mcap`` beside it."""
     return source.with_name(f"{source.stem}.recovered.mcap")
@@ -80,38 +78,28 @@ def recover(source: Path, output: Path | None = None) -> Recovery:
     output = Path(output) if output is not None else default_output(source)
     if output.resolve() == source.resolve():
         raise ValueError(f"{output}: the output must not be the input")
+    require_mcap(source)
     result = Recovery(source, output, source_bytes=source.stat().st_size)
-    try:
-        _rewrite(source, output, result)
-    except UnreadableRun:
-        output.unlink(missing_ok=True)
-        raise
+    _rewrite(source, output, result)
     return result
 
 
-MAGIC = b"\x89MCAP0\r\n"
-
-
 def _rewrite(source: Path, output: Path, result: Recovery) -> None:
-    with open(source, "rb") as stream:
-        if stream.read(len(MAGIC)) != MAGIC:
-            raise UnreadableRun(f"{source}: not an MCAP file (no MCAP magic)")
-        stream.seek(0)
-        with open(output, "wb") as out:
-            writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
-            _copy(stream, writer, result)
-            writer.add_metadata(
-                "recovery",
-                {
-                    "source": source.name,
-                    "messages": str(result.messages),
-                    "complete": str(result.complete).lower(),
-                    "cut": result.cut or "",
-                    "intact_bytes": str(result.intact_bytes),
-                    "source_bytes": str(result.source_bytes),
-                },
-            )
-            writer.finish()
+    with open(source, "rb") as stream, open(output, "wb") as out:
+        writer = Writer(out, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD)
+        _copy(stream, writer, result)
+        writer.add_metadata(
+            "recovery",
+            {
+                "source": source.name,
+                "messages": str(result.messages),
+                "complete": str(result.complete).lower(),
+                "cut": result.cut or "",
+                "intact_bytes": str(result.intact_bytes),
+                "source_bytes": str(result.source_bytes),
+            },
+        )
+        writer.finish()
 
 
 def _copy(stream: BinaryIO, writer: Writer, result: Recovery) -> None:

@@ -18,21 +18,50 @@ file. Passwords so never appear in the stack file, on a command line or in a run
 from __future__ import annotations
 
 import json
+import os
 import socket
-from collections.abc import Mapping
+import ssl
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from runtime.config import ConfigError
+from runtime.errors import NetworkError, zenoh_text
+from runtime.executors import EXIT_CONFIG
 
 _logging_ready = False
 
 ROUTER_RETRY = {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}
 """How a router re-dials the routers it connects to: first after 0.1 s, then at most every
 second, for ever. A satellite's router so rejoins the primary's within a second of a healed
-partition; a client instead gives up after 10 s and exits (its router is local and stays)."""
+partition; a client instead gives up after CONNECT_TIMEOUT_S and exits (its router is local and
+stays)."""
+
+CONNECT_TIMEOUT_S = 10.0
+"""How long a client waits for its router before it gives up [s] (``HIL_CONNECT_TIMEOUT``)."""
+
+
+class SessionError(NetworkError, zenoh.ZError):
+    """A session that did not open, said in one line naming the endpoint or file (still a
+    ``zenoh.ZError`` for code that catches Zenoh's own)."""
+
+
+def connect_timeout(default: float = CONNECT_TIMEOUT_S) -> float:
+    """``HIL_CONNECT_TIMEOUT`` [s] when set, else ``default``: how long a client waits."""
+    value = os.environ.get("HIL_CONNECT_TIMEOUT")
+    if not value:
+        return default
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = -1.0
+    if not 0 < seconds < float("inf"):
+        raise ConfigError(
+            f"HIL_CONNECT_TIMEOUT: expected a positive number of seconds, got {value!r}"
+        )
+    return seconds
 
 
 def _merge(base: dict, extra: Mapping[str, Any]) -> dict:
@@ -63,8 +92,10 @@ def session_config(
     mode: str,
     listen: list[str] | None = None,
     connect: list[str] | None = None,
+    timeout: float | None = None,
 ) -> dict:
-    """The Zenoh config (as data) for a session of ``mode`` (router, peer or client)."""
+    """The Zenoh config (as data) for a session of ``mode`` (router, peer or client); a client
+    gives up after ``timeout`` [s] (default: ``connect_timeout()``)."""
     lease = int(section.get("lease_ms", 1000))
     conf: dict[str, Any] = {
         "mode": mode,
@@ -86,7 +117,12 @@ def session_config(
             "retry": dict(ROUTER_RETRY),
         }
     elif connect:
-        conf["connect"] = {"endpoints": list(connect), "timeout_ms": 10000, "exit_on_failure": True}
+        timeout_ms = round(1000 * (timeout if timeout is not None else connect_timeout()))
+        conf["connect"] = {
+            "endpoints": list(connect),
+            "timeout_ms": timeout_ms,
+            "exit_on_failure": True,
+        }
     _merge(conf, section.get("config", {}))
     if mode == "router":
         _merge(conf, section.get("router", {}))
@@ -112,13 +148,150 @@ def password_of(path: Path, user: str) -> str:
     raise ConfigError(f"zenoh.credentials: no user {user!r} in {path}")
 
 
-def open_session(conf: dict) -> zenoh.Session:
-    """Open a Zenoh session from a config dict (call after any fork, never before)."""
+def open_session(conf: dict, credentials: str | None = None) -> zenoh.Session:
+    """Open a Zenoh session from a config dict (call after any fork, never before); a session
+    that does not open raises SessionError saying which endpoint or file and what to do
+    (``credentials`` names the password file, for that message only)."""
     global _logging_ready
     if not _logging_ready:
         zenoh.try_init_log_from_env()
         _logging_ready = True
-    return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    missing = _missing_file(conf)
+    if missing:
+        raise SessionError(missing, EXIT_CONFIG)
+    try:
+        return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+    except zenoh.ZError as error:
+        raise _classify(conf, error, credentials) from error
+
+
+_FILE_KEYS = (
+    "root_ca_certificate",
+    "listen_certificate",
+    "listen_private_key",
+    "connect_certificate",
+    "connect_private_key",
+    "dictionary_file",
+)
+"""Zenoh config keys whose value names a file (TLS certificates and keys, the user dictionary)."""
+
+
+def _files(conf: Mapping[str, Any], path: str = "") -> Iterator[tuple[str, str]]:
+    for key, value in conf.items():
+        if isinstance(value, Mapping):
+            yield from _files(value, f"{path}{key}.")
+        elif key in _FILE_KEYS and isinstance(value, str):
+            yield f"{path}{key}", value
+
+
+def _missing_file(conf: Mapping[str, Any]) -> str | None:
+    """One line naming the first TLS or credentials file of ``conf`` that is not there."""
+    for key, value in _files(conf):
+        if not Path(value).is_file():
+            return f"{key} = {value}: no such file (the secure profile's files: see its README)"
+    return None
+
+
+def _host_port(endpoint: str) -> tuple[str, int] | None:
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = rest.partition("#")[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return None
+    return host.strip("[]"), int(port)
+
+
+def _answers(endpoint: str) -> bool:
+    """Whether anything accepts a TCP connection at ``endpoint`` (tcp/ or tls/)."""
+    address = _host_port(endpoint)
+    if address is None:
+        return False
+    try:
+        with socket.create_connection(address, timeout=1.0):
+            return True
+    except OSError:
+        return False
+
+
+def _tls_refusal(endpoint: str, ca: str | None) -> str | None:
+    """Why a TLS handshake with ``endpoint`` trusting ``ca`` fails, or None when it succeeds."""
+    address = _host_port(endpoint)
+    if address is None:
+        return None
+    if not ca:
+        return "no root CA to trust it (zenoh.config.transport.link.tls.root_ca_certificate)"
+    try:
+        context = ssl.create_default_context(cafile=ca)
+    except (ssl.SSLError, OSError) as error:
+        return f"{ca} holds no usable CA certificate ({error})"
+    context.check_hostname = False
+    try:
+        with (
+            socket.create_connection(address, timeout=1.0) as raw,
+            context.wrap_socket(raw, server_hostname=address[0]),
+        ):
+            return None
+    except ssl.SSLCertVerificationError:
+        return f"its certificate is not signed by the CA in {ca}"
+    except ssl.SSLError as error:
+        return f"the TLS handshake failed ({error.reason}) trusting the CA in {ca}"
+    except OSError:
+        return None
+
+
+def _classify(
+    conf: Mapping[str, Any], error: zenoh.ZError, credentials: str | None
+) -> SessionError:
+    """The one-line SessionError for a session that did not open."""
+    text = zenoh_text(error)
+    listen = conf.get("listen", {}).get("endpoints", [])
+    connect = conf.get("connect", {}).get("endpoints", [])
+    if "Address already in use" in text or "Cannot assign requested address" in text:
+        where = [e for e in listen if (hp := _host_port(e)) and f"{hp[0]}:{hp[1]}" in text]
+        endpoint = ", ".join(where or listen)
+        why = (
+            "the address is in use: another stack may be running there"
+            if "already in use" in text
+            else "no such address on this machine"
+        )
+        return SessionError(
+            f"cannot listen on {endpoint}: {why}; pick another endpoint with --listen "
+            f"ENDPOINT or --set zenoh.listen=[ENDPOINT] (e.g. tcp/127.0.0.1:7448)"
+        )
+    if "Unable to connect" in text and connect:
+        return _refusal(conf, connect, credentials)
+    if "TLS" in text:
+        return SessionError(f"TLS: {text}", EXIT_CONFIG)
+    return SessionError(f"zenoh could not open a session: {text}")
+
+
+def _refusal(conf: Mapping[str, Any], connect: list[str], credentials: str | None) -> SessionError:
+    """Why a client reached no router: nothing there, or a router that refused it."""
+    timeout = conf["connect"].get("timeout_ms", 0) / 1000
+    answering = [e for e in connect if _answers(e)]
+    if not answering:
+        return SessionError(
+            f"no router at {', '.join(connect)} within {timeout:g} s: is `hil up` running "
+            "there? (point elsewhere with --connect ENDPOINT, or wait longer with "
+            "HIL_CONNECT_TIMEOUT=SECONDS)"
+        )
+    endpoint = answering[0]
+    if endpoint.startswith("tls/"):
+        ca = conf.get("transport", {}).get("link", {}).get("tls", {}).get("root_ca_certificate")
+        why = _tls_refusal(endpoint, ca)
+        if why:
+            return SessionError(f"the router at {endpoint} is not trusted: {why}", EXIT_CONFIG)
+    user = conf.get("transport", {}).get("auth", {}).get("usrpwd", {}).get("user")
+    if user:
+        source = f" with the password from {credentials}" if credentials else ""
+        return SessionError(
+            f"the router at {endpoint} refused the login of {user!r}{source} "
+            "(wrong password, or a user its dictionary does not hold)",
+            EXIT_CONFIG,
+        )
+    return SessionError(
+        f"something at {endpoint} accepted the connection but no Zenoh session opened within "
+        f"{timeout:g} s: not a router, or one that wants TLS or a login"
+    )
 
 
 def router(
@@ -138,11 +311,15 @@ def free_local_endpoint() -> str:
         return f"tcp/127.0.0.1:{sock.getsockname()[1]}"
 
 
-def client(section: Mapping[str, Any], connect: list[str] | None = None) -> zenoh.Session:
-    """A client session connected to the stack's router (or to ``connect``)."""
-    return open_session(
-        session_config(section, "client", connect=connect or connect_endpoints(section))
+def client(
+    section: Mapping[str, Any], connect: list[str] | None = None, timeout: float | None = None
+) -> zenoh.Session:
+    """A client session connected to the stack's router (or to ``connect``), giving up after
+    ``timeout`` [s] (default: ``connect_timeout()``)."""
+    conf = session_config(
+        section, "client", connect=connect or connect_endpoints(section), timeout=timeout
     )
+    return open_session(conf, section.get("credentials"))
 
 
 def reliable_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:

@@ -24,6 +24,7 @@ REPEAT_S = 0.25
 def add_parsers(subparsers: Any) -> None:
     """Register the bridge's subcommands on ``hil``'s subparsers."""
     from nodes.bridge import device_emulator
+    from runtime.cli import positive
 
     for name, helptext in (
         ("arm", "arm the thruster bridge (or --disarm) and wait until it confirms"),
@@ -40,7 +41,7 @@ def add_parsers(subparsers: Any) -> None:
         p.add_argument(
             "--connect", metavar="ENDPOINTS", help="router endpoints (default: the stack's)"
         )
-        p.add_argument("--timeout", type=float, default=5.0, help="give up after S seconds")
+        p.add_argument("--timeout", type=positive, default=5.0, help="give up after S seconds")
         p.set_defaults(func=cmd_arm if name == "arm" else cmd_estop)
     device_emulator.add_parser(subparsers)
 
@@ -68,13 +69,14 @@ def publish_until(
     ``bridge/status`` message, or ``args.timeout`` passes. Tools may read wall time: the stamp
     is the wall clock, which is the run clock of a real-time run."""
     from runtime import keys, transport
+    from runtime.cli import tool_client
     from runtime.codec import Registry
 
     zenoh_section, vehicle = _target(args)
     registry = Registry()
     statuses: queue.SimpleQueue = queue.SimpleQueue()
     last: dict | None = None
-    with transport.client(zenoh_section, args.connect.split(",") if args.connect else None) as s:
+    with tool_client(zenoh_section, args.connect) as s:
         sub = s.declare_subscriber(
             keys.data(vehicle, "bridge/status"), lambda x: statuses.put(x.payload.to_bytes())
         )
