@@ -32,7 +32,7 @@ from typing import Any
 
 import zenoh
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader
 
 from runtime import keys, transport
 from runtime.codec import attachment
@@ -110,7 +110,7 @@ def load(path: Path, topics: list[str] | None, start: float | None, end: float |
     schemas: dict[str, tuple[str, bytes]] = {}
     messages: list[Logged] = []
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
+        reader = NonSeekingReader(stream)
         try:
             for record in reader.iter_metadata():
                 metadata[record.name] = dict(record.metadata)
@@ -120,7 +120,7 @@ def load(path: Path, topics: list[str] | None, start: float | None, end: float |
     lo = epoch + round(start * NS) if start is not None else None
     hi = epoch + round(end * NS) if end is not None else None
     with open(path, "rb") as stream:
-        reader = make_reader(stream)
+        reader = NonSeekingReader(stream)
         try:
             for schema, channel, message in reader.iter_messages(
                 topics=topics, log_time_order=False

@@ -188,7 +188,7 @@ def _missing_file(conf: Mapping[str, Any]) -> str | None:
     """One line naming the first TLS or credentials file of ``conf`` that is not there."""
     for key, value in _files(conf):
         if not Path(value).is_file():
-            return f"{key} = {value}: no such file (the secure profile's files: see its README)"
+            return f"{value}: no such file (Zenoh's {key}, from the stack's zenoh section)"
     return None
 
 
