@@ -19,7 +19,7 @@ import traceback
 from importlib import resources
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import yaml
 
@@ -27,6 +27,9 @@ from runtime import config as config_mod
 from runtime.config import ConfigError, Stack
 from runtime.errors import explain, require_mcap
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
+
+if TYPE_CHECKING:
+    import zenoh
 
 DEFAULT_SCENARIOS = ("waypoints_current", "demo")
 """``hil up`` with no argument runs the first of these that ships in configs/."""
@@ -44,7 +47,7 @@ log = logging.getLogger("hil")
 class HilParser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line (and exit 2), for every subcommand."""
 
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         self.exit(EXIT_CONFIG, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
@@ -311,7 +314,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return run(Path(args.run), options)
 
 
-def tool_client(section: dict, connect: str | None):
+def tool_client(section: dict, connect: str | None) -> zenoh.Session:
     """A tool's client session on the stack's router (or ``--connect``), giving up after
     TOOL_CONNECT_TIMEOUT_S (or ``HIL_CONNECT_TIMEOUT``) with one line saying where it looked."""
     from runtime import transport
