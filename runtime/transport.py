@@ -257,6 +257,12 @@ def _classify(
             f"cannot listen on {endpoint}: {why}; pick another endpoint with --listen "
             f"ENDPOINT or --set zenoh.listen=[ENDPOINT] (e.g. tcp/127.0.0.1:7448)"
         )
+    if "Endpoints must be of the form" in text or "invalid port" in text:
+        return SessionError(
+            f"bad endpoint among {', '.join([*listen, *connect])}: {text} "
+            "(an endpoint looks like tcp/127.0.0.1:7447)",
+            EXIT_CONFIG,
+        )
     if "Unable to connect" in text and connect:
         return _refusal(conf, connect, credentials)
     if "TLS" in text:

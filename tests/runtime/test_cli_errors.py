@@ -221,3 +221,13 @@ def test_debug_shows_the_traceback_and_nothing_else_does(tmp_path):
         assert done.returncode == EXIT_NETWORK
         assert "Traceback" in done.stderr and "SessionError" in done.stderr
         assert done.stderr.rstrip().splitlines()[-1].startswith("hil: no router at")
+
+
+def test_a_malformed_endpoint_is_a_usage_error(tmp_path):
+    cases = {
+        "echo": (("echo", "nav/state", "--connect", "localhost"),),
+        "up": (("up", str(DEMO), "--no-record", "--listen", "tcp/127.0.0.1:99999"),),
+    }
+    done = all_of(cases, tmp_path)
+    assert_fails_like_a_tool("echo", done["echo"], EXIT_CONFIG, "bad endpoint among localhost")
+    assert_fails_like_a_tool("up", done["up"], EXIT_CONFIG, "bad endpoint", "invalid port")
