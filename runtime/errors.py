@@ -7,6 +7,7 @@ escaped classification) into one line on stderr and the documented exit code via
 
 from __future__ import annotations
 
+import errno
 import re
 import struct
 from pathlib import Path
@@ -74,6 +75,10 @@ def explain(error: BaseException) -> tuple[int, str] | None:
         return EXIT_MISSION_FAILED, f"unreadable run file ({type(error).__name__}: {error})"
     if type(error).__name__ == "ZError":
         return EXIT_RUNTIME, f"zenoh: {zenoh_text(error)}"
+    if isinstance(error, OSError) and (
+        error.errno == errno.EADDRINUSE or "address already in use" in str(error).lower()
+    ):
+        return EXIT_NETWORK, f"{error} (another program holds that port: pick another)"
     if isinstance(error, OSError) and error.filename is not None:
         return EXIT_CONFIG, f"{error.filename}: {error.strerror}"
     return None

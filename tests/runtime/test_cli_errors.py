@@ -101,11 +101,25 @@ def test_a_busy_port_is_named_with_the_way_out(run_file, tmp_path):
         cases = {
             "replay": (("replay", str(run_file), "--listen", endpoint),),
             "echo": (("echo", "nav/state", "--connect", endpoint),),
+            "foxglove": (
+                (
+                    "up",
+                    str(DEMO),
+                    "--no-record",
+                    "--listen",
+                    f"tcp/127.0.0.1:{pick_port()}",
+                    "--foxglove",
+                    str(held.getsockname()[1]),
+                ),
+            ),
         }
         done = all_of(cases, tmp_path)
     assert_fails_like_a_tool("replay", done["replay"], EXIT_NETWORK, f"cannot listen on {endpoint}")
     assert_fails_like_a_tool(
         "echo", done["echo"], EXIT_NETWORK, endpoint, "no Zenoh session opened"
+    )
+    assert_fails_like_a_tool(
+        "foxglove", done["foxglove"], EXIT_NETWORK, endpoint.partition("/")[2], "already in use"
     )
 
 
