@@ -625,7 +625,7 @@ def main(argv: list[str] | None = None) -> int:
             hint = "" if debug else " (a bug: run with --debug for the traceback)"
             known = EXIT_RUNTIME, f"unexpected {type(error).__name__}: {error}{hint}"
         code, message = known
-        print(f"hil: {message}", file=sys.stderr)
+        print(f"hil: {' '.join(message.splitlines())}", file=sys.stderr)
         return code
 
 

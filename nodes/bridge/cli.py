@@ -3,7 +3,8 @@
 They reach ``hil`` through the ``auv_hil.commands`` entry point (runtime/ never imports
 nodes/). ``hil arm`` and ``hil estop`` publish one message and repeat it until
 ``bridge/status`` confirms, so a lost sample or a bridge that is still starting is no problem;
-they exit 0 once confirmed, 1 with the bridge's reason otherwise.
+they exit 0 once confirmed, 1 with the bridge's reason otherwise (and, as every tool, 4 when
+no router answers: see the README's exit codes).
 """
 
 from __future__ import annotations
