@@ -233,6 +233,26 @@ def cmd_check(args: argparse.Namespace) -> int:
     return run_cli(Path(args.run), args.spec, args.plots, args.json)
 
 
+def cmd_acl(args: argparse.Namespace) -> int:
+    """Print the access-control policy a run of the stack would use (runtime/acl.py)."""
+    from runtime import acl
+
+    stack = load_stack(args)
+    policy, warnings = acl.for_run(stack)
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    if policy is None:
+        policy = stack.config["zenoh"]["router"].get("access_control")
+        if policy is None:
+            print(f"{stack.name}: no zenoh.credentials: sessions do not log in, no access control")
+            return 0
+        print(f"{stack.name}: the hand-written zenoh.router.access_control")
+    else:
+        print(f"{stack.name}: generated from the graph (every topic has one owner)")
+    print(json.dumps(policy, indent=1) if args.json else acl.describe(policy))
+    return 0
+
+
 def cmd_recover(args: argparse.Namespace) -> int:
     from runtime.recover import run_cli
 
@@ -457,6 +477,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plots", metavar="DIR", help="also write PNG figures to DIR")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("acl", help="print the access-control policy a run would use")
+    stack_args(p)
+    p.add_argument("--json", action="store_true", help="the policy as Zenoh reads it")
+    p.set_defaults(func=cmd_acl)
 
     p = sub.add_parser("recover", help="rewrite a run file cut short into a complete one")
     p.add_argument("run", help="the run's MCAP file (left as it is)")

@@ -51,7 +51,7 @@ from typing import Any
 
 import zenoh
 
-from runtime import keys, transport
+from runtime import acl, keys, transport
 from runtime.codec import Registry, Reject, attachment
 from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
@@ -604,7 +604,14 @@ class Orchestrator:
         local = None
         if self.satellite:
             local = self.options.listen or [transport.free_local_endpoint()]
-        session = transport.router(zsec, listen=local, connect=self.options.connect)
+        policy = None
+        if not self.satellite:
+            policy, warnings = acl.for_run(self.stack)
+            for warning in warnings:
+                log.warning("%s", warning)
+        session = transport.router(
+            zsec, listen=local, connect=self.options.connect, access_control=policy
+        )
         with session:
             live = session.liveliness().declare_subscriber(
                 keys.node_tokens(self.vehicle), self._on_token, history=True

@@ -63,8 +63,10 @@ def session_config(
     mode: str,
     listen: list[str] | None = None,
     connect: list[str] | None = None,
+    access_control: Mapping[str, Any] | None = None,
 ) -> dict:
-    """The Zenoh config (as data) for a session of ``mode`` (router, peer or client)."""
+    """The Zenoh config (as data) for a session of ``mode`` (router, peer or client); a router
+    enforces ``access_control`` (runtime/acl.py) when given."""
     lease = int(section.get("lease_ms", 1000))
     conf: dict[str, Any] = {
         "mode": mode,
@@ -90,6 +92,8 @@ def session_config(
     _merge(conf, section.get("config", {}))
     if mode == "router":
         _merge(conf, section.get("router", {}))
+        if access_control is not None:
+            conf["access_control"] = dict(access_control)
     elif section.get("credentials"):
         identity = section.get("identity")
         if not identity:
@@ -122,13 +126,19 @@ def open_session(conf: dict) -> zenoh.Session:
 
 
 def router(
-    section: Mapping[str, Any], listen: list[str] | None = None, connect: list[str] | None = None
+    section: Mapping[str, Any],
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    access_control: Mapping[str, Any] | None = None,
 ) -> zenoh.Session:
     """The orchestrator's router-mode session, listening on ``zenoh.listen`` (or ``listen``);
-    with ``connect``, also linked to those routers, retrying for ever (``ROUTER_RETRY``)."""
-    return open_session(
-        session_config(section, "router", listen=listen or section["listen"], connect=connect)
-    )
+    with ``connect``, also linked to those routers, retrying for ever (``ROUTER_RETRY``); with
+    ``access_control``, enforcing that policy (``acl.for_run``)."""
+    conf = session_config(
+        section, "router", listen=listen or section["listen"], connect=connect,
+        access_control=access_control,
+    )  # fmt: skip
+    return open_session(conf)
 
 
 def free_local_endpoint() -> str:

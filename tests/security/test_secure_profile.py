@@ -17,7 +17,7 @@ import zenoh
 from hil_testkit import REPO
 from tls_kit import IDENTITIES, Secrets, secure_client
 
-from runtime import transport
+from runtime import acl, transport
 from runtime.config import ConfigError, load
 
 PROFILE = REPO / "configs" / "secure" / "waypoints_current.yaml"
@@ -62,25 +62,31 @@ def test_the_profile_holds_paths_and_policy_but_no_secret():
     zsec = stack.config["zenoh"]
     assert not {"password", "user"} & set(keys_of(zsec)), sorted(keys_of(zsec))
     assert zsec["listen"][0].startswith("tls/")
-    router = transport.session_config(zsec, "router", listen=zsec["listen"])
-    acl = router["access_control"]
-    assert acl["enabled"] and acl["default_permission"] == "deny"
+    policy, warnings = acl.for_run(stack)
+    assert warnings == []
+    router = transport.session_config(zsec, "router", listen=zsec["listen"], access_control=policy)
+    rules = router["access_control"]
+    assert rules["enabled"] and rules["default_permission"] == "deny"
     assert router["transport"]["auth"]["usrpwd"]["dictionary_file"] == zsec["credentials"]
-    allowed = {
-        subject: [
-            key
-            for policy in acl["policies"]
-            if subject in policy["subjects"]
-            for rule in acl["rules"]
-            if rule["id"] in policy["rules"] and rule.get("flows") == ["ingress"]
-            for key in rule["key_exprs"]
-        ]
-        for subject in ("anyone", "controller", "supervisor")
-    }
-    assert allowed["controller"] == ["hil/*/thrusters/cmd"]
-    assert allowed["supervisor"] == ["hil/*/mission/target"]
-    assert not any("thrusters/cmd" in k or ("mission" in k and "target" in k) or k == "hil/**"
-                   for k in allowed["anyone"])  # fmt: skip
+    owners = stack.publisher_of()
+    for user in IDENTITIES:
+        allowed = acl.allowed_puts(rules, user)
+        owned = {t for t, owner in owners.items() if owner == user} | (
+            {f"stats/{user}"} if user in stack.nodes else set()
+        )
+        data = {k.removeprefix("hil/sirene/") for k in allowed if "@" not in k}
+        assert data == owned, user  # exactly its own outputs and statistics...
+        plumbing = {k for k in allowed if "@" in k}
+        if user in stack.nodes or user == "recorder":
+            assert f"hil/sirene/@clock/ack/{user}" in plumbing  # ...and its own acknowledgement
+        assert not [k for k in plumbing if "/tick" in k or k.endswith(("/stop", "/finish"))]
+    assert acl.allowed_puts(rules, "controller") == [
+        "hil/sirene/thrusters/cmd",
+        "hil/sirene/control/debug",
+        "hil/sirene/stats/controller",
+        "hil/sirene/@clock/ack/controller",
+        "hil/sirene/@clock/request",
+    ]
     with pytest.raises(ConfigError, match=r"^zenoh\.identity:"):
         transport.session_config(zsec, "client", connect=["tls/127.0.0.1:1"])
 
@@ -120,10 +126,15 @@ def test_wrong_password_no_password_and_plain_tcp_are_refused(secrets_dir, port)
             assert time.monotonic() - started < 10, why
 
 
-def test_only_the_controller_puts_commands_and_only_the_supervisor_targets(secrets_dir, port):
-    zsec = secure_stack(secrets_dir, port).config["zenoh"]
+def test_each_identity_puts_only_what_it_owns(secrets_dir, port):
+    stack = secure_stack(secrets_dir, port)
+    zsec = stack.config["zenoh"]
     ca, pw = secrets_dir.ca, secrets_dir.passwords
-    with transport.router(zsec) as router:
+    owners = {f"hil/sirene/{topic}": node for topic, node in stack.publisher_of().items()}
+    owners["hil/sirene/stats/controller"] = "controller"
+    probes = [CMD, TARGET, "hil/sirene/nav/state", "hil/sirene/sensors/position",
+              "hil/sirene/stats/controller", "hil/sirene/health/nodes"]  # fmt: skip
+    with transport.router(zsec, access_control=acl.for_run(stack)[0]) as router:
         router_inbox = Inbox(router, "hil/**")
         listener = secure_client(port, ca, "thrusters", pw["thrusters"])  # hears, never puts
         sessions = {u: secure_client(port, ca, u, pw[u]) for u in IDENTITIES}
@@ -132,18 +143,52 @@ def test_only_the_controller_puts_commands_and_only_the_supervisor_targets(secre
             thrusters = Inbox(listener, "hil/sirene/**")
             time.sleep(SETTLE_S)
             for user in IDENTITIES:
-                for key in (CMD, TARGET, "hil/sirene/nav/state"):
+                for key in probes:
                     sessions[user].put(key, json.dumps({"from": user}))
             time.sleep(SETTLE_S)
             for inbox in (router_inbox, thrusters):
-                assert inbox.payloads(CMD) == [b'{"from": "controller"}']
-                assert inbox.payloads(TARGET) == [b'{"from": "supervisor"}']
-                telemetry = sorted(json.loads(p)["from"] for p in inbox.payloads(
-                    "hil/sirene/nav/state"))  # fmt: skip
-                assert telemetry == sorted(IDENTITIES)  # everyone was connected and heard
+                for key in probes:
+                    heard = [json.loads(p)["from"] for p in inbox.payloads(key)]
+                    owner = owners.get(key)  # health/nodes: the orchestrator's alone
+                    assert heard == ([owner] if owner else []), key
         finally:
             for session in sessions.values():
                 session.close()
+
+
+def test_a_hand_written_policy_wins_and_is_warned_of_what_the_graph_does_not_grant():
+    written = {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [
+            {
+                "id": "cmd",
+                "permission": "allow",
+                "messages": ["put"],
+                "flows": ["ingress"],
+                "key_exprs": ["hil/*/thrusters/cmd"],
+            },
+            {
+                "id": "nav",
+                "permission": "allow",
+                "messages": ["put"],
+                "key_exprs": ["hil/*/nav/state"],
+            },
+        ],
+        "subjects": [{"id": "anyone"}, {"id": "controller", "usernames": ["controller"]}],
+        "policies": [
+            {"id": "a", "rules": ["cmd"], "subjects": ["controller"]},
+            {"id": "b", "rules": ["nav"], "subjects": ["anyone"]},
+        ],
+    }
+    stack = load(PROFILE, {"zenoh.router.access_control": written})
+    policy, warnings = acl.for_run(stack)
+    assert policy is None  # the stack's own is merged as it is
+    router = transport.session_config(stack.config["zenoh"], "router", listen=["tls/[::1]:1"])
+    assert router["access_control"] == written
+    flagged = {w.split(" lets ")[1].split(" put on ")[0] for w in warnings}
+    assert flagged == set(IDENTITIES) - {"navigation"}, warnings  # nav/state is navigation's
+    assert all("hil/*/nav/state" in w for w in warnings)  # the controller's command is its own
 
 
 def test_the_profile_refuses_to_start_without_its_files(tmp_path, port):
