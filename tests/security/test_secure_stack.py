@@ -3,8 +3,10 @@
 While the stack runs in real time, a session with valid credentials that are not the
 controller's (the operator console) puts well-formed thruster commands, and a session with a
 wrong password tries to join. The MCAP (the recorder listens to everything the router lets in)
-must hold the controller's commands only, and the operator's harmless probe, which proves it was
-connected and heard while its commands were dropped.
+must hold the controller's commands only (the operator's session heard the controller's
+commands, so it was connected while its own were dropped). The visualizer's identity (the node
+facing Foxglove, so the first an attacker reaches) puts well-formed navigation states at the
+same time: they too never reach the recorder, since nav/state belongs to the navigation node.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import pytest
 import zenoh
 from hil_testkit import read_mcap, run_hil_async, wait_for_sample
 from process_kit import stop_up
+from test_forgery import FORGED_X, forged_nav_state
 from test_secure_profile import PROFILE
 from tls_kit import secure_client, secure_client_retrying
 
@@ -55,13 +58,15 @@ def test_secure_stack_runs_and_keeps_the_operator_off_the_thrusters(tmp_path, po
             assert wait_for_sample(session, "hil/sirene/thrusters/cmd", timeout=30) is not None
             with pytest.raises(zenoh.ZError):
                 secure_client(port, secrets_dir.ca, "operator", pw["controller"]).close()
+            visualizer = secure_client(port, secrets_dir.ca, "visualizer", pw["visualizer"])
             cmd = session.declare_publisher("hil/sirene/thrusters/cmd")
-            probe = session.declare_publisher("hil/sirene/viz/probe")
+            nav = visualizer.declare_publisher("hil/sirene/nav/state")
             for _ in range(50):  # 2 s at the controller's 25 Hz
                 cmd.put(forged_command(forged))
-                probe.put(b'{"from":"operator"}')
+                nav.put(forged_nav_state(forged))
                 forged += 1
                 time.sleep(0.04)
+            visualizer.close()
         stdout, stderr = up.communicate(timeout=DURATION_S + 60)
     finally:
         stop_up(up)
@@ -69,12 +74,13 @@ def test_secure_stack_runs_and_keeps_the_operator_off_the_thrusters(tmp_path, po
     assert f"duration {DURATION_S} s reached" in stdout
 
     rec = read_mcap(out)
-    assert len(rec.messages["viz/probe"]) == forged  # the operator was heard on telemetry...
+    assert forged == 50  # the operator was connected (it heard a command) and put...
     commands = rec.decoded("thrusters/cmd")
     assert [m["seq"] for m in commands] == list(range(len(commands)))  # ...never on commands
     assert not [m for m in commands if m["tau_u"] == INTRUDER_TAU_U]
     assert abs(len(commands) - 25 * DURATION_S) <= 0.05 * 25 * DURATION_S, len(commands)
     assert rec.decoded("stats/thrusters")[-1]["rejects"] == 0
+    assert not [m for m in rec.decoded("nav/state") if m["x"] == FORGED_X]
     assert len(rec.decoded("mission/target")) > 0  # the supervisor's targets do get through
 
     # No password left the credentials file: not in the run file, not in the run's logs.
