@@ -153,6 +153,8 @@ class Visualizer(Node):
             {
                 "pose": pose(x, y),
                 "size": {"x": 2 * r, "y": 2 * r, "z": 0.2},
+                "bottom_scale": 1.0,
+                "top_scale": 1.0,
                 "color": color(0.2, 0.6, 1.0, 0.25 if i < len(self.waypoints) - 1 else 0.5),
             }
             for i, ((x, y), r) in enumerate(zip(self.waypoints, self.radii, strict=False))

@@ -4,7 +4,8 @@ that the foxglove-sdk package ships (``foxglove.messages.X.get_schema()``).
 ``python -m runtime.foxglove_schemas`` (with foxglove-sdk and protobuf installed) rewrites
 ``schemas/foxglove.*.json``; the tests hold the committed files against the descriptors field
 for field. Kinds map as Foxglove's JSON encoding does: Timestamp and Duration become
-``{sec, nsec}``, enums integers, bytes base64 strings, repeated fields arrays.
+``{sec, nsec}``, enums integers, bytes base64 strings, repeated fields arrays; every field of
+a message is required, as in Foxglove's published JSON schemas (``@foxglove/schemas``).
 """
 
 from __future__ import annotations
@@ -86,10 +87,13 @@ def _field(field: Any, messages: dict, enums: dict) -> dict:
 
 
 def _message(msg: Any, messages: dict, enums: dict) -> dict:
+    """A message as an object that requires every field, as Foxglove's own JSON schemas do
+    (their time and duration objects require nothing)."""
     return {
         "type": "object",
         "title": msg.name,
         "properties": {f.name: _field(f, messages, enums) for f in msg.field},
+        "required": [f.name for f in msg.field],
     }
 
 

@@ -3,8 +3,11 @@ WebSocket server of ``hil up --foxglove`` advertises and delivers every topic.
 
 The schema test walks the SDK's protobuf descriptors through ``google.protobuf``'s descriptor
 pool (not through runtime/foxglove_schemas.py's reading of the raw descriptor set), and holds
-the committed ``schemas/foxglove.*.json`` against them: names, nesting and kinds. The live test
-is a real ``websockets`` client that speaks the Foxglove WebSocket protocol.
+the committed ``schemas/foxglove.*.json`` against them: names, nesting and kinds. Foxglove's
+published JSON schemas (``@foxglove/schemas``, vendored in foxglove_official/) are the second
+reference: the committed files require what they require, and every ``foxglove.*`` payload of a
+recorded run validates against the official schema of its type and carries exactly its fields.
+The live test is a real ``websockets`` client that speaks the Foxglove WebSocket protocol.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import asyncio
 import json
 import struct
 import time
+from pathlib import Path
 
 import foxglove.messages
 import jsonschema
@@ -20,11 +24,13 @@ import pytest
 import websockets
 from google.protobuf import descriptor_pb2, descriptor_pool
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
-from hil_testkit import LiveHil, listen, pick_port
+from hil_testkit import LiveHil, listen, pick_port, read_mcap, run_hil
 
 from runtime import config as config_mod
 from runtime.cli import find_config
 from runtime.codec import builtin_schema_dir
+
+OFFICIAL = Path(__file__).with_name("foxglove_official")
 
 TYPES = sorted(p.stem.split(".", 1)[1] for p in builtin_schema_dir().glob("foxglove.*.json"))
 V1 = "foxglove.websocket.v1"
@@ -113,6 +119,95 @@ def test_the_comparison_catches_a_wrong_field() -> None:
     schema["properties"]["pose"]["properties"]["position"]["properties"]["x"]["type"] = "string"
     with pytest.raises(AssertionError, match=r"pose\.position\.x"):
         assert_matches(sdk_descriptor("PoseInFrame"), schema, "PoseInFrame")
+
+
+def official(type_name: str) -> dict:
+    """Foxglove's published JSON schema of ``foxglove.<type_name>``."""
+    return json.loads((OFFICIAL / f"foxglove.{type_name}.json").read_text())
+
+
+def assert_same_shape(ours: dict, theirs: dict, path: str) -> None:
+    """Both schemas name the same properties and require the same ones, at every level."""
+    if theirs.get("type") == "array":
+        assert ours.get("type") == "array", path
+        assert_same_shape(ours["items"], theirs["items"], f"{path}[]")
+    if theirs.get("type") != "object":
+        return
+    assert sorted(ours.get("properties", {})) == sorted(theirs["properties"]), path
+    assert sorted(ours.get("required", [])) == sorted(theirs.get("required", [])), path
+    for name, sub in theirs["properties"].items():
+        assert_same_shape(ours["properties"][name], sub, f"{path}.{name}")
+
+
+def assert_complete(payload: object, schema: dict, path: str) -> None:
+    """``payload`` holds every field of ``schema`` and no other, at every level."""
+    if schema.get("type") == "array":
+        assert isinstance(payload, list), path
+        for i, item in enumerate(payload):
+            assert_complete(item, schema["items"], f"{path}[{i}]")
+    elif schema.get("type") == "object":
+        assert isinstance(payload, dict), path
+        fields = schema.get("properties", {})
+        assert sorted(payload) == sorted(fields), (
+            f"{path}: missing {sorted(set(fields) - set(payload))}, "
+            f"extra {sorted(set(payload) - set(fields))}"
+        )
+        for name, sub in fields.items():
+            assert_complete(payload[name], sub, f"{path}.{name}")
+
+
+@pytest.mark.parametrize("type_name", TYPES)
+def test_foxglove_schemas_require_what_the_official_ones_require(type_name: str) -> None:
+    ours = json.loads((builtin_schema_dir() / f"foxglove.{type_name}.json").read_text())
+    assert_same_shape(ours, official(type_name), type_name)
+
+
+@pytest.fixture(scope="module")
+def recorded_foxglove(tmp_path_factory) -> dict[str, list[tuple[str, dict]]]:
+    """Every foxglove.* payload of a short recorded way-point run, by type: (topic, payload)."""
+    folder = tmp_path_factory.mktemp("foxglove")
+    out = folder / "run.mcap"
+    args = ("sim", "waypoints_current", "--duration", "6", "--record", str(out), "--quiet")
+    done = run_hil(*args, cwd=folder)
+    assert done.returncode == 0, done.stdout + done.stderr
+    rec = read_mcap(out)
+    by_type: dict[str, list[tuple[str, dict]]] = {}
+    for topic, schema in rec.schemas.items():
+        if schema.name.startswith("foxglove."):
+            by_type.setdefault(schema.name.split(".", 1)[1], []).extend(
+                (topic, payload) for payload in rec.decoded(topic)
+            )
+    return by_type
+
+
+def test_every_recorded_foxglove_payload_is_official_field_for_field(recorded_foxglove) -> None:
+    assert sorted(recorded_foxglove) == TYPES  # every type the project publishes was recorded
+    for type_name, messages in recorded_foxglove.items():
+        schema = official(type_name)
+        validator = jsonschema.Draft7Validator(schema)
+        for topic, payload in messages:
+            errors = [e.message for e in validator.iter_errors(payload)]
+            assert not errors, (topic, errors[:3])
+            assert_complete(payload, schema, topic)
+    scenes = [p for _, p in recorded_foxglove["SceneUpdate"]]
+    kinds = {k for p in scenes for e in p["entities"] for k in ("cylinders", "lines", "arrows")
+             if e[k]}  # fmt: skip
+    assert kinds == {"cylinders", "lines", "arrows"}  # every primitive the visualizer draws
+
+
+def test_a_missing_or_an_extra_field_fails_the_field_for_field_test(recorded_foxglove) -> None:
+    schema = official("SceneUpdate")
+    _, scene = recorded_foxglove["SceneUpdate"][0]
+    cylinder = next(e for e in scene["entities"] if e["cylinders"])["cylinders"][0]
+    missing = cylinder.pop("bottom_scale")
+    with pytest.raises(AssertionError, match=r"missing \['bottom_scale'\]"):
+        assert_complete(scene, schema, "viz/scene")
+    with pytest.raises(jsonschema.ValidationError, match="bottom_scale"):
+        jsonschema.validate(scene, schema)
+    cylinder["bottom_scale"] = missing
+    cylinder["radius"] = 1.0
+    with pytest.raises(AssertionError, match=r"extra \['radius'\]"):
+        assert_complete(scene, schema, "viz/scene")
 
 
 async def watch(
