@@ -103,6 +103,7 @@ def grants(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -
 def _everyone(vehicle: str) -> list[dict]:
     """Rules of every logged-in session: listen, ask the clock, watch liveliness, be served."""
     plumbing = [
+        keys.all_vehicles(),
         keys.all_data(vehicle),
         keys.clock(vehicle, "**"),
         keys.node_tokens(vehicle),

@@ -289,8 +289,10 @@ def _tool_session(args: argparse.Namespace):
 
     section = {"listen": ["tcp/127.0.0.1:7447"]}
     if args.config:
-        section = config_mod.load(find_config(args.config)).config["zenoh"]
-    return transport.client(section, args.connect.split(",") if args.connect else None)
+        section = load_stack(args).config["zenoh"]
+    return transport.client(
+        transport.as_tool(section), args.connect.split(",") if args.connect else None
+    )
 
 
 def cmd_topics(args: argparse.Namespace) -> int:
@@ -372,7 +374,7 @@ def cmd_fault(args: argparse.Namespace) -> int:
         fault["garbage"] = args.garbage
     vehicle = args.vehicle
     if args.config:
-        vehicle = config_mod.load(find_config(args.config)).vehicle
+        vehicle = load_stack(args).vehicle
     request = json.dumps({"node": args.node, "fault": fault})
     with _tool_session(args) as session:
         for reply in session.get(keys.fault_request(vehicle), payload=request, timeout=5.0):
@@ -383,6 +385,16 @@ def cmd_fault(args: argparse.Namespace) -> int:
             return 0 if answer["ok"] else 1
     print(f"no orchestrator answered on {keys.fault_request(vehicle)}", file=sys.stderr)
     return 1
+
+
+def tool_login_arg(p: argparse.ArgumentParser) -> None:
+    """``--set`` for a tool: e.g. zenoh.identity=NAME (default operator, with credentials)."""
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a stack key, e.g. zenoh.identity=NAME (default login: operator)",
+    )
 
 
 def foxglove_arg(p: argparse.ArgumentParser) -> None:
@@ -523,6 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             p.add_argument("--duration", type=float, default=2.0, help="listen this long [s]")
         p.add_argument("--config", help="take endpoints from this stack")
+        tool_login_arg(p)
         p.add_argument(
             "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
         )
@@ -544,6 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garbage", choices=("bytes", "types"), help="garbage: what goes out")
     p.add_argument("--vehicle", default="sirene", help="vehicle id (or take it from --config)")
     p.add_argument("--config", help="take endpoints and vehicle from this stack")
+    tool_login_arg(p)
     p.add_argument(
         "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
     )

@@ -25,6 +25,7 @@ from typing import Any
 
 import zenoh
 
+from runtime.acl import OPERATOR
 from runtime.config import ConfigError
 
 _logging_ready = False
@@ -94,13 +95,31 @@ def session_config(
         _merge(conf, section.get("router", {}))
         if access_control is not None:
             conf["access_control"] = dict(access_control)
-    elif section.get("credentials"):
-        identity = section.get("identity")
-        if not identity:
-            raise ConfigError("zenoh.identity: zenoh.credentials is set, but not who this is")
-        password = password_of(Path(section["credentials"]), identity)
-        _merge(conf, {"transport": {"auth": {"usrpwd": {"user": identity, "password": password}}}})
+    if section.get("credentials") and (mode != "router" or connect):
+        _merge(conf, {"transport": {"auth": {"usrpwd": login(section, mode)}}})
     return conf
+
+
+def login(section: Mapping[str, Any], mode: str) -> dict[str, str]:
+    """User and password of a session that logs in: a client, or a satellite's router (which
+    logs in to the primary's router as ``zenoh.identity``, the process whose nodes it hosts)."""
+    identity = section.get("identity")
+    if not identity:
+        who = "a satellite's router" if mode == "router" else "this session"
+        raise ConfigError(
+            f"zenoh.identity: zenoh.credentials is set, but not who {who} logs in as "
+            "(--set zenoh.identity=NAME)"
+        )
+    return {"user": identity, "password": password_of(Path(section["credentials"]), identity)}
+
+
+def as_tool(section: Mapping[str, Any]) -> dict:
+    """The ``zenoh`` section a tool (``hil topics``, ``echo``, ``fault``, ``arm``...) logs in
+    with: its ``zenoh.identity`` when set, else the operator's when the stack has credentials."""
+    out = dict(section)
+    if out.get("credentials") and not out.get("identity"):
+        out["identity"] = OPERATOR
+    return out
 
 
 def password_of(path: Path, user: str) -> str:

@@ -24,6 +24,7 @@ REPEAT_S = 0.25
 def add_parsers(subparsers: Any) -> None:
     """Register the bridge's subcommands on ``hil``'s subparsers."""
     from nodes.bridge import device_emulator
+    from runtime import cli
 
     for name, helptext in (
         ("arm", "arm the thruster bridge (or --disarm) and wait until it confirms"),
@@ -41,6 +42,7 @@ def add_parsers(subparsers: Any) -> None:
             "--connect", metavar="ENDPOINTS", help="router endpoints (default: the stack's)"
         )
         p.add_argument("--timeout", type=float, default=5.0, help="give up after S seconds")
+        cli.tool_login_arg(p)
         p.set_defaults(func=cmd_arm if name == "arm" else cmd_estop)
     device_emulator.add_parser(subparsers)
 
@@ -56,7 +58,7 @@ def _target(args: argparse.Namespace) -> tuple[dict, str]:
     zenoh_section: dict = {"listen": ["tcp/127.0.0.1:7447"]}
     vehicle = "sirene"
     if args.config:
-        stack = config_mod.load(cli.find_config(args.config))
+        stack = config_mod.load(cli.find_config(args.config), cli.parse_sets(args.set or []))
         zenoh_section, vehicle = stack.config["zenoh"], stack.vehicle
     return zenoh_section, args.vehicle or vehicle
 
@@ -74,7 +76,8 @@ def publish_until(
     registry = Registry()
     statuses: queue.SimpleQueue = queue.SimpleQueue()
     last: dict | None = None
-    with transport.client(zenoh_section, args.connect.split(",") if args.connect else None) as s:
+    connect = args.connect.split(",") if args.connect else None
+    with transport.client(transport.as_tool(zenoh_section), connect) as s:
         sub = s.declare_subscriber(
             keys.data(vehicle, "bridge/status"), lambda x: statuses.put(x.payload.to_bytes())
         )
