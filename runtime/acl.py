@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import zenoh
 
@@ -48,56 +49,68 @@ class Grant:
     key_exprs: tuple[str, ...]
 
 
-def default_processes(stack: Stack) -> dict[str, list[str]]:
+Graph = Mapping[str, Mapping[str, Any]]
+"""A node graph as ``Stack.graph()`` gives it (and a run file's metadata keeps it): node name
+-> ``{"inputs": {topic: type}, "outputs": {topic: {...}}}``."""
+
+
+def default_processes(graph: Graph) -> dict[str, list[str]]:
     """One process per node, named after it (how ``hil up`` runs a stack today)."""
-    return {name: [name] for name in stack.nodes}
+    return {name: [name] for name in graph}
 
 
-def node_puts(stack: Stack, name: str) -> list[str]:
+def node_puts(vehicle: str, graph: Graph, name: str) -> list[str]:
     """The keys node ``name`` owns: its outputs (fault events included) and its statistics."""
-    topics = [*stack.nodes[name].outputs, keys.stats(name)]
-    return [keys.data(stack.vehicle, topic) for topic in dict.fromkeys(topics)]
+    topics = [*graph[name]["outputs"], keys.stats(name)]
+    return [keys.data(vehicle, topic) for topic in dict.fromkeys(topics)]
 
 
-def node_plumbing(stack: Stack, name: str) -> list[str]:
+def node_plumbing(vehicle: str, name: str) -> list[str]:
     """The plumbing keys node ``name`` puts: its acknowledgements and its stop requests."""
-    return [keys.ack(stack.vehicle, name), keys.clock(stack.vehicle, "request")]
+    return [keys.ack(vehicle, name), keys.clock(vehicle, "request")]
 
 
-def operator_puts(stack: Stack) -> list[str]:
+def operator_puts(vehicle: str, graph: Graph) -> list[str]:
     """Inputs that no node of the stack publishes and the runtime does not either (arm, e-stop):
     the operator's console is their one publisher."""
-    published = stack.publisher_of()
+    published = {topic for node in graph.values() for topic in node["outputs"]}
     topics = {
         topic
-        for node in stack.nodes.values()
-        for topic in node.inputs
+        for node in graph.values()
+        for topic in node["inputs"]
         if topic not in published and keys.runtime_type(topic) is None
     }
-    return [keys.data(stack.vehicle, topic) for topic in sorted(topics)]
+    return [keys.data(vehicle, topic) for topic in sorted(topics)]
 
 
-def grants(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -> list[Grant]:
+def graph_grants(
+    vehicle: str, graph: Graph, processes: Mapping[str, Sequence[str]] | None = None
+) -> list[Grant]:
     """Every identity's ingress grants; ``processes`` maps a process (its login) to the nodes
     it hosts (default: one process per node, ``default_processes``)."""
-    processes = default_processes(stack) if processes is None else processes
-    v = stack.vehicle
+    processes = default_processes(graph) if processes is None else processes
+    v = vehicle
     out: list[Grant] = []
     for process, names in processes.items():
         keys.check_name("process", process)
-        unknown = [n for n in names if n not in stack.nodes]
+        unknown = [n for n in names if n not in graph]
         if unknown:
             raise ValueError(f"processes.{process}: no node {unknown[0]!r} in the stack")
-        puts = [k for n in names for k in [*node_puts(stack, n), *node_plumbing(stack, n)]]
+        puts = [k for n in names for k in [*node_puts(v, graph, n), *node_plumbing(v, n)]]
         out.append(Grant(process, "put", ("put",), tuple(dict.fromkeys(puts))))
         out.append(Grant(process, "alive", ("liveliness_token",), (keys.node_token(v, process),)))
     out.append(Grant(RECORDER, "put", ("put",), (keys.ack(v, RECORDER),)))
     out.append(Grant(RECORDER, "alive", ("liveliness_token",), (keys.node_token(v, RECORDER),)))
-    console = operator_puts(stack)
+    console = operator_puts(v, graph)
     if console:
         out.append(Grant(OPERATOR, "put", ("put",), tuple(console)))
     out.append(Grant(OPERATOR, "faults", ("query",), (keys.fault_request(v),)))
     return out
+
+
+def grants(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -> list[Grant]:
+    """Every identity's ingress grants in ``stack`` (``graph_grants`` of its graph)."""
+    return graph_grants(stack.vehicle, stack.graph(), processes)
 
 
 def _everyone(vehicle: str) -> list[dict]:
@@ -135,12 +148,21 @@ def _everyone(vehicle: str) -> list[dict]:
 
 
 def policy(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -> dict:
-    """The router's ``access_control`` section: default deny, the graph's grants allowed."""
-    rules = _everyone(stack.vehicle)
+    """The router's ``access_control`` section for ``stack``: default deny, the graph's grants
+    allowed. ``processes`` maps each process (the identity it logs in as) to the nodes it hosts;
+    None: one process per node, named after it."""
+    return graph_policy(stack.vehicle, stack.graph(), processes)
+
+
+def graph_policy(
+    vehicle: str, graph: Graph, processes: Mapping[str, Sequence[str]] | None = None
+) -> dict:
+    """``policy`` of a node graph given as data (a run file's, for ``hil replay``)."""
+    rules = _everyone(vehicle)
     subjects: list[dict] = [{"id": "anyone"}]
     policies = [{"id": "everyone", "rules": [r["id"] for r in rules], "subjects": ["anyone"]}]
     by_identity: dict[str, list[str]] = {}
-    for grant in grants(stack, processes):
+    for grant in graph_grants(vehicle, graph, processes):
         rule_id = f"{grant.identity}/{grant.what}"
         rules.append(
             {

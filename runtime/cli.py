@@ -280,6 +280,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         lead=args.lead,
         foxglove=args.foxglove,
         progress=sys.stderr.isatty() and not args.quiet,
+        sets=parse_sets(args.set or []),
     )
     return run(Path(args.run), options)
 
@@ -519,6 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--lead", type=float, default=0.5, help="publish this far ahead of the clock [s]"
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    tool_login_arg(p)
     foxglove_arg(p)
     p.set_defaults(func=cmd_replay)
 

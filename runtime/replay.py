@@ -34,8 +34,9 @@ import zenoh
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from runtime import keys, transport
+from runtime import acl, keys, transport
 from runtime.codec import attachment
+from runtime.config import set_dotted
 from runtime.node import NS
 
 log = logging.getLogger("hil.replay")
@@ -62,6 +63,8 @@ class ReplayOptions:
     lead: float = 0.5
     foxglove: int | None = None
     progress: bool = True
+    sets: dict[str, Any] = field(default_factory=dict)
+    """Dotted-key overrides of the recorded stack (``zenoh.identity=NAME``, secrets' paths)."""
 
 
 @dataclass(frozen=True)
@@ -268,6 +271,18 @@ class Replay:
                 )
 
 
+def forbidden_topics(recorded: Recorded, zsec: dict, messages: list[Logged]) -> list[str]:
+    """Topics of ``messages`` that the secured stack's policy (runtime/acl.py, from the recorded
+    graph) does not let the replay's identity put; none when sessions do not log in."""
+    if not zsec.get("credentials"):
+        return []
+    written = zsec.get("router", {}).get("access_control")
+    rules = written or acl.graph_policy(recorded.vehicle, recorded.graph)
+    allowed = acl.allowed_puts(rules, zsec["identity"])
+    topics = sorted({m.topic for m in messages})
+    return [t for t in topics if not acl.may_put(allowed, keys.data(recorded.vehicle, t))]
+
+
 def run(path: Path, options: ReplayOptions) -> int:
     """Entry point of ``hil replay``; returns the exit code."""
     recorded = load(Path(path), options.topics, options.start, options.end)
@@ -275,8 +290,13 @@ def run(path: Path, options: ReplayOptions) -> int:
         print(f"hil replay: {path}: no messages to replay", file=sys.stderr)
         return 1
     zsec = dict(recorded.config.get("zenoh") or {"listen": ["tcp/127.0.0.1:7447"]})
+    zsec.pop("identity", None)  # the recorder's: a replay logs in as the operator or as told
+    for dotted, value in options.sets.items():
+        set_dotted({"zenoh": zsec}, dotted, value)
     if options.listen:
         zsec["listen"] = options.listen
+    if options.connect:
+        zsec = transport.as_tool(zsec)
     session = transport.client(zsec, options.connect) if options.connect else transport.router(zsec)
     with session:
         bridge = None
@@ -295,6 +315,15 @@ def run(path: Path, options: ReplayOptions) -> int:
         try:
             live = replay.discover()
             messages = replay.plan(live)
+            refused = forbidden_topics(recorded, zsec, messages) if options.connect else []
+            if refused:
+                print(
+                    f"hil replay: {zsec['identity']} may not put {', '.join(refused)} into "
+                    "this stack (each topic has one owner): log in as its owner with "
+                    "--set zenoh.identity=NAME, or leave it out with --exclude",
+                    file=sys.stderr,
+                )
+                return 2
             for topic, why in sorted(replay.skipped.items()):
                 log.info("not replaying %s: %s", topic, why)
             if live and options.loop:
