@@ -1,13 +1,15 @@
 """The router's access-control policy, generated from the node graph: every topic has one owner.
 
-Each identity (a process: by default one per node, named after it) may put exactly the outputs of
-the nodes it hosts, their statistics, and its own plumbing (its lockstep acknowledgements, its
-``@node/<name>`` liveliness token, its stop requests). The orchestrator's own session is the
-router's, so it needs no rule: it alone puts ticks, stop, finish, health and fault injections.
-The recorder puts only its acknowledgement and token; the operator (the tools' console) puts
-the inputs no node publishes (arm, e-stop) and asks for faults. Everyone logged in may subscribe,
-ask the clock and watch liveliness; the router delivers whatever it let in. Whatever no rule
-allows is dropped at the router (``default_permission: deny``).
+Each identity (a process: by default one per node, named after it) may put exactly the outputs
+of the nodes it hosts, their statistics, and its own plumbing (their lockstep acknowledgements,
+the ``@node/<name>`` liveliness tokens of the process and of its nodes, stop requests). A
+satellite (``hil up --only ... --connect``) logs its router in to the primary's as one identity
+(``zenoh.identity``): a process that hosts the satellite's nodes. The orchestrator's session is
+the router's own, so it needs no rule: it alone puts ticks, stop, finish, health and fault
+injections. The recorder puts only its acknowledgement and token; the operator (the tools'
+console) puts the inputs no node publishes (arm, e-stop) and asks for faults. Everyone logged in
+may subscribe, ask the clock and watch liveliness; the router delivers whatever it let in.
+Whatever no rule allows is dropped at the router (``default_permission: deny``).
 """
 
 from __future__ import annotations
@@ -98,7 +100,8 @@ def graph_grants(
             raise ValueError(f"processes.{process}: no node {unknown[0]!r} in the stack")
         puts = [k for n in names for k in [*node_puts(v, graph, n), *node_plumbing(v, n)]]
         out.append(Grant(process, "put", ("put",), tuple(dict.fromkeys(puts))))
-        out.append(Grant(process, "alive", ("liveliness_token",), (keys.node_token(v, process),)))
+        tokens = dict.fromkeys(keys.node_token(v, n) for n in [process, *names])
+        out.append(Grant(process, "alive", ("liveliness_token",), tuple(tokens)))
     out.append(Grant(RECORDER, "put", ("put",), (keys.ack(v, RECORDER),)))
     out.append(Grant(RECORDER, "alive", ("liveliness_token",), (keys.node_token(v, RECORDER),)))
     console = operator_puts(v, graph)
