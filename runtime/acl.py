@@ -266,11 +266,12 @@ def describe(access_control: Mapping) -> str:
     """The policy as text, one line per rule: who, what, where."""
     usernames = {s["id"]: s.get("usernames") for s in access_control.get("subjects", [])}
     rules = {r["id"]: r for r in access_control.get("rules", [])}
-    lines = [f"default: {access_control.get('default_permission', 'deny')}"]
+    lines = [
+        f"default: {access_control.get('default_permission', 'deny')} "
+        "(anyone: every session that logged in; ingress: what it sends, egress: what it is sent)"
+    ]
     for pol in access_control.get("policies", []):
-        who = ", ".join(
-            ",".join(usernames.get(s) or []) or "anyone logged in" for s in pol["subjects"]
-        )
+        who = ", ".join(",".join(usernames.get(s) or []) or "anyone" for s in pol["subjects"])
         for rule_id in pol["rules"]:
             rule = rules[rule_id]
             flows = "/".join(rule.get("flows", ["ingress", "egress"]))

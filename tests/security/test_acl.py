@@ -1,0 +1,51 @@
+"""The policy generated from the graph (runtime/acl.py), as data and as ``hil acl`` prints it."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hil_testkit import REPO, run_hil
+from test_secure_profile import PROFILE
+
+from runtime import acl
+from runtime.config import load
+
+
+def test_a_process_group_puts_the_outputs_of_its_nodes_and_nothing_else():
+    stack = load(PROFILE)
+    groups = {"emulation": ["vehicle", "thrusters", "sensors"], "control": ["controller"]}
+    policy = acl.policy(stack, groups)
+    emulation = acl.allowed_puts(policy, "emulation")
+    for node in groups["emulation"]:
+        for topic in stack.nodes[node].outputs:
+            assert acl.may_put(emulation, f"hil/sirene/{topic}"), topic
+        assert acl.may_put(emulation, f"hil/sirene/@clock/ack/{node}")
+    assert not acl.may_put(emulation, "hil/sirene/thrusters/cmd")
+    assert not acl.may_put(emulation, "hil/sirene/nav/state")
+    assert (
+        acl.allowed_puts(policy, "vehicle") == []
+    )  # a node inside a group has no login of its own
+    assert acl.allowed_puts(policy, "controller") == []
+    with pytest.raises(ValueError, match=r"processes\.control: no node 'pilot'"):
+        acl.policy(stack, {"control": ["pilot"]})
+
+
+def test_the_operator_owns_the_inputs_no_node_publishes():
+    stack = load(REPO / "configs" / "hil_serial.yaml")  # thrusters on a bridge: arm, e-stop
+    assert "safety/arm" in stack.nodes["thrusters"].inputs
+    operator = acl.allowed_puts(acl.policy(stack), "operator")
+    assert operator == ["hil/sirene/safety/arm", "hil/sirene/safety/estop"]
+
+
+def test_hil_acl_prints_the_policy_a_run_would_use(tmp_path):
+    shown = run_hil("acl", str(PROFILE), cwd=tmp_path)
+    assert shown.returncode == 0, shown.stderr
+    assert "generated from the graph" in shown.stdout
+    block = shown.stdout.split("visualizer   allow ingress put\n", 1)[1].split("visualizer", 1)[0]
+    assert "hil/sirene/viz/scene" in block and "nav/state" not in block
+    as_json = run_hil("acl", str(PROFILE), "--json", cwd=tmp_path)
+    policy = json.loads(as_json.stdout.split("\n", 1)[1])
+    assert policy == acl.policy(load(PROFILE))
+    open_stack = run_hil("acl", "waypoints", cwd=tmp_path)
+    assert open_stack.returncode == 0 and "no access control" in open_stack.stdout
