@@ -1,12 +1,12 @@
 """Attackers with valid credentials against a whole secure stack (real router, real TLS).
 
-While ``hil up --clock lockstep`` runs the secure profile, every node identity logs in a second
-time and, over and over, puts every data topic it does not own (a well-formed ``nav/state`` at
-x = y = 4321 m among them, the forged-navigation attack), forged lockstep ticks and
-acknowledgements of the other nodes, ``@clock/stop``/``finish``, and holds another node's
-liveliness token. The router must drop all of it: the MCAP holds no forged message, and every
-data topic is bit-identical to the unattacked reference (``hil sim``, which executor 2 matches
-message for message), so neither the controller's thrust nor the lockstep barrier moved.
+While ``hil up --clock lockstep`` runs the secure profile, every node identity (and the
+operator's) logs in a second time and, over and over, puts every data topic it does not own (a
+well-formed ``nav/state`` at x = y = 4321 m among them, the forged-navigation attack), forged
+lockstep ticks and acknowledgements of the other nodes, ``@clock/stop`` and ``finish``, and
+holds another node's liveliness token. The router must drop all of it: the MCAP holds no forged
+message, and every data topic is bit-identical to the unattacked reference (``hil sim``, which
+executor 2 matches message for message), so neither the thrust nor the lockstep barrier moved.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from process_kit import stop_up
 from test_secure_profile import PROFILE
 from tls_kit import IDENTITIES, secure_client_retrying
 
-from runtime import keys
+from runtime import acl, keys
 from runtime.config import load
 
 pytestmark = pytest.mark.slow
@@ -100,7 +100,7 @@ def test_forged_data_and_plumbing_from_every_node_identity_change_nothing(
     )  # fmt: skip
     done = threading.Event()
     sent: dict[str, int] = {}
-    users = [u for u in IDENTITIES if u in stack.nodes]
+    users = [u for u in IDENTITIES if u in stack.nodes or u == acl.OPERATOR]
     attackers = [
         threading.Thread(target=attack, args=(port, secrets_dir, stack, u, done, sent))
         for u in users
