@@ -69,7 +69,7 @@ def node_puts(vehicle: str, graph: Graph, name: str) -> list[str]:
 
 def node_plumbing(vehicle: str, name: str) -> list[str]:
     """The plumbing keys node ``name`` puts: its acknowledgements and its stop requests."""
-    return [keys.ack(vehicle, name), keys.clock(vehicle, "request")]
+    return [keys.ack(vehicle, name), keys.stop_request(vehicle, name)]
 
 
 def operator_puts(vehicle: str, graph: Graph) -> list[str]:

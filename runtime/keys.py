@@ -82,8 +82,19 @@ def node_of_token(key: str) -> str:
 
 
 def clock(vehicle: str, what: str) -> str:
-    """Clock plumbing: ``info`` (queryable), ``stop``, ``finish``, ``request``."""
+    """Clock plumbing: ``info`` (queryable), ``stop``, ``finish``."""
     return f"{ROOT}/{vehicle}/@clock/{what}"
+
+
+def stop_request(vehicle: str, name: str) -> str:
+    """Where node ``name`` asks the orchestrator to end a real-time run (mission complete or
+    failed): one key per node, so that the access policy lets each node put only its own."""
+    return f"{ROOT}/{vehicle}/@clock/request/{name}"
+
+
+def stop_requests(vehicle: str) -> str:
+    """Key expression matching every node's stop requests."""
+    return f"{ROOT}/{vehicle}/@clock/request/*"
 
 
 def tick(vehicle: str, name: str) -> str:

@@ -325,9 +325,10 @@ class Orchestrator:
         self.acks.put((name, ack))
 
     def _on_request(self, sample: zenoh.Sample) -> None:
-        request = _plumbing(sample, _REQUEST, "stop request")
-        if request is not None:
-            self.requests.put(request)
+        name = keys.node_of_token(str(sample.key_expr))
+        request = _plumbing(sample, _REQUEST, f"stop request from {name}")
+        if request is not None and name in self.stack.nodes:
+            self.requests.put({**request, "node": name})
 
     def _on_info(self, query: zenoh.Query) -> None:
         query.reply(keys.clock(self.vehicle, "info"), json.dumps(self.info))
@@ -619,7 +620,7 @@ class Orchestrator:
             subs = [
                 live,
                 session.declare_subscriber(keys.acks(self.vehicle), self._on_ack),
-                session.declare_subscriber(keys.clock(self.vehicle, "request"), self._on_request),
+                session.declare_subscriber(keys.stop_requests(self.vehicle), self._on_request),
                 session.declare_subscriber(keys.data(self.vehicle, "stats/*"), self._on_stats),
             ]
             self.session = session

@@ -72,7 +72,7 @@ class NodeProcess:
             session.declare_subscriber(keys.tick(self.vehicle, name), self._on_tick),
             session.declare_subscriber(keys.clock(self.vehicle, "stop"), self._on_stop),
         ]
-        self._request = transport.reliable_publisher(session, keys.clock(self.vehicle, "request"))
+        self._request = transport.reliable_publisher(session, keys.stop_request(self.vehicle, name))
         self._token = session.liveliness().declare_token(keys.node_token(self.vehicle, name))
 
     def _on_data(self, topic: str):

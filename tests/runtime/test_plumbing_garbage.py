@@ -24,7 +24,7 @@ def test_garbage_on_control_keys_is_dropped(tmp_path: Path, clock: str) -> None:
         with raw_client(port) as session:
             time.sleep(1.5)
             for key in ("hil/demo/@clock/ack/filter", "hil/demo/@clock/ack/nobody",
-                        "hil/demo/@clock/request"):  # fmt: skip
+                        "hil/demo/@clock/request/sink"):  # fmt: skip
                 for payload in GARBAGE:
                     session.put(key, payload)
             time.sleep(0.5)

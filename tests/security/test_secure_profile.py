@@ -85,7 +85,7 @@ def test_the_profile_holds_paths_and_policy_but_no_secret():
         "hil/sirene/control/debug",
         "hil/sirene/stats/controller",
         "hil/sirene/@clock/ack/controller",
-        "hil/sirene/@clock/request",
+        "hil/sirene/@clock/request/controller",
     ]
     with pytest.raises(ConfigError, match=r"^zenoh\.identity:"):
         transport.session_config(zsec, "client", connect=["tls/127.0.0.1:1"])
@@ -132,10 +132,15 @@ def test_each_identity_puts_only_what_it_owns(secrets_dir, port):
     ca, pw = secrets_dir.ca, secrets_dir.passwords
     owners = {f"hil/sirene/{topic}": node for topic, node in stack.publisher_of().items()}
     owners["hil/sirene/stats/controller"] = "controller"
+    owners["hil/sirene/@clock/ack/controller"] = "controller"
+    owners["hil/sirene/@clock/request/supervisor"] = "supervisor"
     probes = [CMD, TARGET, "hil/sirene/nav/state", "hil/sirene/sensors/position",
-              "hil/sirene/stats/controller", "hil/sirene/health/nodes"]  # fmt: skip
+              "hil/sirene/stats/controller", "hil/sirene/health/nodes",
+              "hil/sirene/@clock/ack/controller", "hil/sirene/@clock/request/supervisor",
+              "hil/sirene/@clock/tick/controller", "hil/sirene/@clock/stop"]  # fmt: skip
     with transport.router(zsec, access_control=acl.for_run(stack)[0]) as router:
         router_inbox = Inbox(router, "hil/**")
+        router_plumbing = Inbox(router, "hil/sirene/@clock/**")
         listener = secure_client(port, ca, "thrusters", pw["thrusters"])  # hears, never puts
         sessions = {u: secure_client(port, ca, u, pw[u]) for u in IDENTITIES}
         sessions["listener"] = listener
@@ -146,10 +151,11 @@ def test_each_identity_puts_only_what_it_owns(secrets_dir, port):
                 for key in probes:
                     sessions[user].put(key, json.dumps({"from": user}))
             time.sleep(SETTLE_S)
-            for inbox in (router_inbox, thrusters):
-                for key in probes:
+            for inbox, plumbing in ((router_inbox, False), (thrusters, False),
+                                    (router_plumbing, True)):  # fmt: skip
+                for key in [k for k in probes if ("/@" in k) == plumbing]:
                     heard = [json.loads(p)["from"] for p in inbox.payloads(key)]
-                    owner = owners.get(key)  # health/nodes: the orchestrator's alone
+                    owner = owners.get(key)  # health, ticks, stop: the orchestrator's alone
                     assert heard == ([owner] if owner else []), key
         finally:
             for session in sessions.values():

@@ -6,7 +6,8 @@ wrong password tries to join. The MCAP (the recorder listens to everything the r
 must hold the controller's commands only (the operator's session heard the controller's
 commands, so it was connected while its own were dropped). The visualizer's identity (the node
 facing Foxglove, so the first an attacker reaches) puts well-formed navigation states at the
-same time: they too never reach the recorder, since nav/state belongs to the navigation node.
+same time: they too never reach the recorder, since nav/state belongs to the navigation node,
+and so does its forged "mission complete" in the supervisor's name: the run lasts its duration.
 """
 
 from __future__ import annotations
@@ -61,9 +62,12 @@ def test_secure_stack_runs_and_keeps_the_operator_off_the_thrusters(tmp_path, po
             visualizer = secure_client(port, secrets_dir.ca, "visualizer", pw["visualizer"])
             cmd = session.declare_publisher("hil/sirene/thrusters/cmd")
             nav = visualizer.declare_publisher("hil/sirene/nav/state")
+            done = visualizer.declare_publisher("hil/sirene/@clock/request/supervisor")
+            forged_done = json.dumps({"ok": True, "reason": "forged: mission complete"})
             for _ in range(50):  # 2 s at the controller's 25 Hz
                 cmd.put(forged_command(forged))
                 nav.put(forged_nav_state(forged))
+                done.put(forged_done)  # the supervisor's own stop request, forged
                 forged += 1
                 time.sleep(0.04)
             visualizer.close()
