@@ -24,7 +24,8 @@ from runtime import keys
 from runtime.config import Stack
 
 RECORDER = "recorder"
-"""Identity of ``hil record`` (the name of its token and acknowledgement, runtime/recorder.py)."""
+"""Identity of ``hil record``: the name of its liveliness token and acknowledgements, which no
+node may take (runtime/recorder.py)."""
 OPERATOR = "operator"
 """Identity of the tools (``hil fault``, ``hil arm``/``estop``, ``hil topics``...)."""
 

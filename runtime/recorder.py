@@ -31,15 +31,13 @@ from typing import Any
 import zenoh
 
 from runtime import keys, transport
+from runtime.acl import RECORDER
 from runtime.codec import Registry, parse_attachment, peek_header
 from runtime.config import Stack
 from runtime.mcap_log import McapLog
 from runtime.process import query_info
 
 log = logging.getLogger("hil.recorder")
-
-RECORDER = "recorder"
-"""Name of the recorder's liveliness token and acknowledgements; no node may take it."""
 
 
 def versions() -> dict[str, str]:
