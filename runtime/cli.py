@@ -282,6 +282,26 @@ def cmd_check(args: argparse.Namespace) -> int:
     return run_cli(Path(args.run), args.spec, args.plots, args.json)
 
 
+def cmd_acl(args: argparse.Namespace) -> int:
+    """Print the access-control policy a run of the stack would use (runtime/acl.py)."""
+    from runtime import acl
+
+    stack = load_stack(args)
+    policy, warnings = acl.for_run(stack)
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    if policy is None:
+        policy = stack.config["zenoh"]["router"].get("access_control")
+        if policy is None:
+            print(f"{stack.name}: no zenoh.credentials: sessions do not log in, no access control")
+            return 0
+        print(f"{stack.name}: the hand-written zenoh.router.access_control")
+    else:
+        print(f"{stack.name}: generated from the graph (every topic has one owner)")
+    print(json.dumps(policy, indent=1) if args.json else acl.describe(policy))
+    return 0
+
+
 def cmd_recover(args: argparse.Namespace) -> int:
     from runtime.recover import run_cli
 
@@ -310,6 +330,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         lead=args.lead,
         foxglove=args.foxglove,
         progress=sys.stderr.isatty() and not args.quiet,
+        sets=parse_sets(args.set or []),
     )
     return run(Path(args.run), options)
 
@@ -324,10 +345,12 @@ def tool_client(section: dict, connect: str | None) -> zenoh.Session:
 
 
 def _tool_session(args: argparse.Namespace):
+    from runtime import transport
+
     section = {"listen": ["tcp/127.0.0.1:7447"]}
     if args.config:
-        section = config_mod.load(find_config(args.config)).config["zenoh"]
-    return tool_client(section, args.connect)
+        section = load_stack(args).config["zenoh"]
+    return tool_client(transport.as_tool(section), args.connect)
 
 
 def cmd_topics(args: argparse.Namespace) -> int:
@@ -409,7 +432,7 @@ def cmd_fault(args: argparse.Namespace) -> int:
         fault["garbage"] = args.garbage
     vehicle = args.vehicle
     if args.config:
-        vehicle = config_mod.load(find_config(args.config)).vehicle
+        vehicle = load_stack(args).vehicle
     request = json.dumps({"node": args.node, "fault": fault})
     with _tool_session(args) as session:
         for reply in session.get(keys.fault_request(vehicle), payload=request, timeout=5.0):
@@ -420,6 +443,16 @@ def cmd_fault(args: argparse.Namespace) -> int:
             return 0 if answer["ok"] else 1
     print(f"no orchestrator answered on {keys.fault_request(vehicle)}", file=sys.stderr)
     return 1
+
+
+def tool_login_arg(p: argparse.ArgumentParser) -> None:
+    """``--set`` for a tool: e.g. zenoh.identity=NAME (default operator, with credentials)."""
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a stack key, e.g. zenoh.identity=NAME (default login: operator)",
+    )
 
 
 def foxglove_arg(p: argparse.ArgumentParser) -> None:
@@ -520,6 +553,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_check)
 
+    p = sub.add_parser("acl", help="print the access-control policy a run would use")
+    stack_args(p)
+    p.add_argument("--json", action="store_true", help="the policy as Zenoh reads it")
+    p.set_defaults(func=cmd_acl)
+
     p = sub.add_parser("recover", help="rewrite a run file cut short into a complete one")
     p.add_argument("run", help="the run's MCAP file (left as it is)")
     p.add_argument("-o", "--out", help="output path (default: RUN.recovered.mcap beside it)")
@@ -549,6 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--lead", type=non_negative, default=0.5, help="publish this far ahead of the clock [s]"
     )
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    tool_login_arg(p)
     foxglove_arg(p)
     p.set_defaults(func=cmd_replay)
 
@@ -565,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             p.add_argument("--duration", type=positive, default=2.0, help="listen this long [s]")
         p.add_argument("--config", help="take endpoints from this stack")
+        tool_login_arg(p)
         p.add_argument(
             "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
         )
@@ -588,6 +628,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--garbage", choices=("bytes", "types"), help="garbage: what goes out")
     p.add_argument("--vehicle", default="sirene", help="vehicle id (or take it from --config)")
     p.add_argument("--config", help="take endpoints and vehicle from this stack")
+    tool_login_arg(p)
     p.add_argument(
         "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
     )

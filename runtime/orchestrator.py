@@ -51,7 +51,7 @@ from typing import Any
 
 import zenoh
 
-from runtime import keys, transport
+from runtime import acl, keys, transport
 from runtime.codec import Registry, Reject, attachment
 from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
@@ -325,9 +325,10 @@ class Orchestrator:
         self.acks.put((name, ack))
 
     def _on_request(self, sample: zenoh.Sample) -> None:
-        request = _plumbing(sample, _REQUEST, "stop request")
-        if request is not None:
-            self.requests.put(request)
+        name = keys.node_of_token(str(sample.key_expr))
+        request = _plumbing(sample, _REQUEST, f"stop request from {name}")
+        if request is not None and name in self.stack.nodes:
+            self.requests.put({**request, "node": name})
 
     def _on_info(self, query: zenoh.Query) -> None:
         query.reply(keys.clock(self.vehicle, "info"), json.dumps(self.info))
@@ -604,7 +605,14 @@ class Orchestrator:
         local = None
         if self.satellite:
             local = self.options.listen or [transport.free_local_endpoint()]
-        session = transport.router(zsec, listen=local, connect=self.options.connect)
+        policy = None
+        if not self.satellite:
+            policy, warnings = acl.for_run(self.stack)
+            for warning in warnings:
+                log.warning("%s", warning)
+        session = transport.router(
+            zsec, listen=local, connect=self.options.connect, access_control=policy
+        )
         with session:
             live = session.liveliness().declare_subscriber(
                 keys.node_tokens(self.vehicle), self._on_token, history=True
@@ -612,7 +620,7 @@ class Orchestrator:
             subs = [
                 live,
                 session.declare_subscriber(keys.acks(self.vehicle), self._on_ack),
-                session.declare_subscriber(keys.clock(self.vehicle, "request"), self._on_request),
+                session.declare_subscriber(keys.stop_requests(self.vehicle), self._on_request),
                 session.declare_subscriber(keys.data(self.vehicle, "stats/*"), self._on_stats),
             ]
             self.session = session

@@ -27,6 +27,7 @@ from typing import Any
 
 import zenoh
 
+from runtime.acl import OPERATOR
 from runtime.config import ConfigError
 from runtime.errors import NetworkError, zenoh_text
 from runtime.executors import EXIT_CONFIG
@@ -93,9 +94,11 @@ def session_config(
     listen: list[str] | None = None,
     connect: list[str] | None = None,
     timeout: float | None = None,
+    access_control: Mapping[str, Any] | None = None,
 ) -> dict:
     """The Zenoh config (as data) for a session of ``mode`` (router, peer or client); a client
-    gives up after ``timeout`` [s] (default: ``connect_timeout()``)."""
+    gives up after ``timeout`` [s] (default: ``connect_timeout()``); a router enforces
+    ``access_control`` (runtime/acl.py) when given."""
     lease = int(section.get("lease_ms", 1000))
     conf: dict[str, Any] = {
         "mode": mode,
@@ -126,13 +129,33 @@ def session_config(
     _merge(conf, section.get("config", {}))
     if mode == "router":
         _merge(conf, section.get("router", {}))
-    elif section.get("credentials"):
-        identity = section.get("identity")
-        if not identity:
-            raise ConfigError("zenoh.identity: zenoh.credentials is set, but not who this is")
-        password = password_of(Path(section["credentials"]), identity)
-        _merge(conf, {"transport": {"auth": {"usrpwd": {"user": identity, "password": password}}}})
+        if access_control is not None:
+            conf["access_control"] = dict(access_control)
+    if section.get("credentials") and (mode != "router" or connect):
+        _merge(conf, {"transport": {"auth": {"usrpwd": login(section, mode)}}})
     return conf
+
+
+def login(section: Mapping[str, Any], mode: str) -> dict[str, str]:
+    """User and password of a session that logs in: a client, or a satellite's router (which
+    logs in to the primary's router as ``zenoh.identity``, the process whose nodes it hosts)."""
+    identity = section.get("identity")
+    if not identity:
+        who = "a satellite's router" if mode == "router" else "this session"
+        raise ConfigError(
+            f"zenoh.identity: zenoh.credentials is set, but not who {who} logs in as "
+            "(--set zenoh.identity=NAME)"
+        )
+    return {"user": identity, "password": password_of(Path(section["credentials"]), identity)}
+
+
+def as_tool(section: Mapping[str, Any]) -> dict:
+    """The ``zenoh`` section a tool (``hil topics``, ``echo``, ``fault``, ``arm``...) logs in
+    with: its ``zenoh.identity`` when set, else the operator's when the stack has credentials."""
+    out = dict(section)
+    if out.get("credentials") and not out.get("identity"):
+        out["identity"] = OPERATOR
+    return out
 
 
 def password_of(path: Path, user: str) -> str:
@@ -301,13 +324,19 @@ def _refusal(conf: Mapping[str, Any], connect: list[str], credentials: str | Non
 
 
 def router(
-    section: Mapping[str, Any], listen: list[str] | None = None, connect: list[str] | None = None
+    section: Mapping[str, Any],
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    access_control: Mapping[str, Any] | None = None,
 ) -> zenoh.Session:
     """The orchestrator's router-mode session, listening on ``zenoh.listen`` (or ``listen``);
-    with ``connect``, also linked to those routers, retrying for ever (``ROUTER_RETRY``)."""
-    return open_session(
-        session_config(section, "router", listen=listen or section["listen"], connect=connect)
-    )
+    with ``connect``, also linked to those routers, retrying for ever (``ROUTER_RETRY``); with
+    ``access_control``, enforcing that policy (``acl.for_run``)."""
+    conf = session_config(
+        section, "router", listen=listen or section["listen"], connect=connect,
+        access_control=access_control,
+    )  # fmt: skip
+    return open_session(conf)
 
 
 def free_local_endpoint() -> str:
