@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from runtime import config as config_mod
+from runtime import lifeline
 from runtime.config import ConfigError, Stack
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, RunResult
 
@@ -214,6 +215,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
+    lifeline.bind()
     from runtime.process import run_node
 
     stack = load_stack(args, identity=args.name)
@@ -221,6 +223,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    lifeline.bind()
     from runtime.recorder import RECORDER, run_recorder
 
     stack = load_stack(args, identity=RECORDER)

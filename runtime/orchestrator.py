@@ -51,7 +51,7 @@ from typing import Any
 
 import zenoh
 
-from runtime import keys, transport
+from runtime import keys, lifeline, transport
 from runtime.codec import Registry, Reject, attachment
 from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
@@ -342,7 +342,7 @@ class Orchestrator:
     def _spawn(self, name: str, argv: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{name}.log"
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **self.options.extra_env)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", **lifeline.env(), **self.options.extra_env)
         with open(log_path, "wb") as out:
             popen = subprocess.Popen(
                 [sys.executable, "-m", "runtime.cli", *argv],
