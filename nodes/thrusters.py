@@ -8,7 +8,9 @@ Each step, in this order of precedence:
    topics come from tools such as ``hil arm``, not from a node of the stack.)
 2. Not armed: zero thrust. Hardware backends start disarmed, and disarm on any fault (device
    fault bits, a lost link, a device that disarms itself or does not confirm arming within
-   ``arm_timeout``); only a new ``safety/arm`` message (``hil arm``) arms again. The emulated
+   ``arm_timeout``, or refuses the arm); the backend may also refuse an arm before asking the
+   device (``not_ready``: e.g. an autopilot parameter is wrong); only a new ``safety/arm``
+   message (``hil arm``) arms again. The emulated
    pair starts armed, since it moves nothing real.
 3. Watchdog: a command older than ``watchdog`` [s] (default three periods of the stack's
    controller) or marked failsafe gives zero thrust, and ``watchdog`` is reported true.
@@ -122,6 +124,7 @@ class Thrusters(Node):
         self.backend = make_backend(self.backend_name, p, self.thruster, self.dt)
         self.limits = self.backend.limits()
         self.watchdog = float(p.get("watchdog") or WATCHDOG_PERIODS / controller_rate(spec.stack))
+        self.backend.set_watchdog(self.watchdog)
         default_slew = 4.0 * max(abs(x) for pair in self.limits for x in pair)
         self.slew_rate = p.get("slew_rate") or (default_slew if self.hardware else None)
         # declared state of the safety logic
@@ -151,6 +154,8 @@ class Thrusters(Node):
             self.reason = "arm refused: e-stop engaged"
         elif not self.backend.is_connected():
             self.reason = "arm refused: device not connected"
+        elif (why := self.backend.not_ready()) is not None:
+            self.reason = f"arm refused: {why}"
         elif not self.armed:
             log.info("%s: armed at t = %.3f s by %s", self.name, t, message["source"])
             self.armed = True
@@ -163,6 +168,10 @@ class Thrusters(Node):
         """Confirm arming, or disarm: device faults, a device that disarmed itself or never
         armed within ``arm_timeout``. Until confirmed, faults latched before the ARM count not."""
         if not (self.armed and self.hardware):
+            return
+        refused = self.backend.refusal()
+        if refused is not None:
+            self._disarm(t, f"arm refused: {refused}")
             return
         if self.confirmed:
             if tel.faults:

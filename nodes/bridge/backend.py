@@ -79,6 +79,17 @@ class ThrusterBackend(ABC):
     def read_telemetry(self) -> BackendTelemetry:
         """The latest telemetry (estimated thrust through the inverse thrust map)."""
 
+    def set_watchdog(self, seconds: float) -> None:  # noqa: B027 - most devices have none
+        """The node's command watchdog [s], for a device that can time out on its own."""
+
+    def not_ready(self) -> str | None:
+        """Why the device must not be armed now (a sentence), or None when it may."""
+        return None
+
+    def refusal(self) -> str | None:
+        """The device's refusal of the last arm or disarm, once (then None), in its words."""
+        return None
+
     def close(self) -> None:  # noqa: B027 - a backend with nothing to release needs no close
         """Zero thrust, disarm and release the link; called once at shutdown."""
 

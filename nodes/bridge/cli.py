@@ -3,7 +3,8 @@
 They reach ``hil`` through the ``auv_hil.commands`` entry point (runtime/ never imports
 nodes/). ``hil arm`` and ``hil estop`` publish one message and repeat it until
 ``bridge/status`` confirms, so a lost sample or a bridge that is still starting is no problem;
-they exit 0 once confirmed, 1 with the bridge's reason otherwise.
+they exit 0 once confirmed, 1 with the bridge's reason otherwise: at once when the bridge (or
+the device through it, e.g. ArduSub's "PreArm: ..." text) refuses the arm.
 """
 
 from __future__ import annotations
@@ -19,6 +20,10 @@ from typing import Any
 
 REPEAT_S = 0.25
 """Time between repeats of an unconfirmed arm or e-stop message [s]."""
+
+REFUSAL_AFTER_S = 1.0
+"""A refusal on ``bridge/status`` counts only this long after the first request [s], so that a
+refusal of an earlier request still on the status does not answer this one."""
 
 
 def add_parsers(subparsers: Any) -> None:
@@ -62,11 +67,17 @@ def _target(args: argparse.Namespace) -> tuple[dict, str]:
 
 
 def publish_until(
-    args: argparse.Namespace, topic: str, type_name: str, payload: dict, confirmed: Any
+    args: argparse.Namespace,
+    topic: str,
+    type_name: str,
+    payload: dict,
+    confirmed: Any,
+    refused: Any = None,
 ) -> int:
     """Publish ``payload`` on ``topic`` every REPEAT_S until ``confirmed(status)`` is true for a
-    ``bridge/status`` message, or ``args.timeout`` passes. Tools may read wall time: the stamp
-    is the wall clock, which is the run clock of a real-time run."""
+    ``bridge/status`` message (exit 0), ``refused(status)`` is (exit 1, from REFUSAL_AFTER_S on),
+    or ``args.timeout`` passes (exit 1). Tools may read wall time: the stamp is the wall clock,
+    which is the run clock of a real-time run."""
     from runtime import keys, transport
     from runtime.codec import Registry
 
@@ -79,7 +90,8 @@ def publish_until(
             keys.data(vehicle, "bridge/status"), lambda x: statuses.put(x.payload.to_bytes())
         )
         pub = transport.reliable_publisher(s, keys.data(vehicle, topic))
-        deadline = time.monotonic() + args.timeout
+        started = time.monotonic()
+        deadline = started + args.timeout
         seq = 0
         while time.monotonic() < deadline:
             pub.put(registry.encode(type_name, payload, time.time_ns(), seq))
@@ -94,6 +106,11 @@ def publish_until(
                     print(f"{topic}: confirmed: {last['state']} ({last['reason']})")
                     del sub
                     return 0
+                late = time.monotonic() - started >= REFUSAL_AFTER_S
+                if refused is not None and late and refused(last):
+                    print(f"{topic}: refused: {last['reason']}", file=sys.stderr)
+                    del sub
+                    return 1
         del sub
     why = f"{last['state']}: {last['reason']}" if last else "no bridge/status heard"
     print(f"{topic}: not confirmed within {args.timeout:g} s ({why})", file=sys.stderr)
@@ -107,7 +124,10 @@ def cmd_arm(args: argparse.Namespace) -> int:
     def confirmed(status: dict) -> bool:
         return status["state"] == "armed" if arm else not status["armed"]
 
-    return publish_until(args, "safety/arm", "auv.ArmCommand", payload, confirmed)
+    def refused(status: dict) -> bool:
+        return arm and status["reason"].startswith("arm refused")
+
+    return publish_until(args, "safety/arm", "auv.ArmCommand", payload, confirmed, refused)
 
 
 def cmd_estop(args: argparse.Namespace) -> int:

@@ -1,23 +1,37 @@
-"""The MAVLink backend: thrusters behind an ArduSub-style autopilot (e.g. a BlueROV2).
+"""The MAVLink backend: thrusters behind an ArduSub autopilot (e.g. a BlueROV2).
 
-The bridge acts as a ground station (system ``source_system``, default 255, which ArduSub
-accepts with ``SYSID_MYGCS = 255``). Mapping, documented in docs/thruster-protocol.md:
+The bridge is the autopilot's ground station (system ``source_system``, default 255: ArduSub
+takes RC overrides and MANUAL_CONTROL only from its GCS id, ``MAV_GCS_SYSID``, called
+``SYSID_MYGCS`` before ArduPilot 4.7). Two ways to move the thrusters (``output``), both
+documented in docs/thruster-protocol.md:
 
-- arming: COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, param1 = 1 (arm) or 0 (disarm);
-- thrust: RC_CHANNELS_OVERRIDE with one RC channel per thruster (``channels``, default 1 and
-  2) carrying the pulse width [µs] of the thrust map; the autopilot passes them straight to its
-  motor outputs with ``SERVOn_FUNCTION = 50 + channel`` (RCIN1, RCIN2: "RC passthrough"), so
-  ArduSub's own mixer does not reinterpret them. Every other channel is UINT16_MAX (ignore);
-- telemetry: SERVO_OUTPUT_RAW ``servoN_raw`` of ``servo_outputs`` (default 1 and 2) through the
-  inverse map gives thrust; HEARTBEAT ``base_mode & MAV_MODE_FLAG_SAFETY_ARMED`` gives the
-  armed state; the link is up while autopilot heartbeats arrive within ``link_timeout``;
-- the bridge sends its own HEARTBEAT (MAV_TYPE_GCS) every ``heartbeat_period``, so the
-  autopilot's GCS failsafe trips if the bridge dies.
+- ``passthrough`` (default): RC_CHANNELS_OVERRIDE carries the thrust map's pulse width [µs] on
+  one RC channel per thruster (``channels``), which the autopilot copies to the thruster's
+  output with ``SERVOn_FUNCTION = 50 + channel`` (RCINn). The channels must not be pilot
+  inputs of ArduSub's mixer (``RCMAP_*``; by default RC1 pitch, RC2 roll, RC3 throttle, RC4
+  yaw, RC5 forward, RC6 lateral), or every thrust command also rolls or pitches the vehicle.
+  The shipped layout keeps the thrusters on RC1/RC2 and moves pitch and roll to RC7/RC8
+  (``RCMAP_PITCH = 7``, ``RCMAP_ROLL = 8``): RC1-RC6 are what ArduSub's pilot-input failsafe
+  sets to 1500 µs, so a dead bridge's thrust stops at the motors after ``FS_PILOT_TIMEOUT``.
+  Every other channel is UINT16_MAX (leave alone); channels above 8 need MAVLink 2.
+- ``manual_control``: MANUAL_CONTROL x (surge) and r (yaw) in [-1000, 1000], z = 500 (no
+  heave), and ArduSub's own mixer allocates to its motors (``SERVOn_FUNCTION`` 33-44).
+
+At each connection the backend reads back what it depends on (``SERVOn_FUNCTION`` of its
+outputs, the GCS id, ``RCMAP_*``, ``FS_PILOT_INPUT``), sets ``FS_PILOT_TIMEOUT`` and
+``RC_OVERRIDE_TIME`` to the node's watchdog, and until all of that holds refuses to arm with
+a sentence naming the parameter and its value. Arm and disarm go by COMMAND_LONG
+MAV_CMD_COMPONENT_ARM_DISARM; a COMMAND_ACK other than ACCEPTED is a refusal, reported with
+the autopilot's STATUSTEXT ("PreArm: ..."). Telemetry: SERVO_OUTPUT_RAW of ``servo_outputs``
+through the inverse map, HEARTBEAT ``base_mode & MAV_MODE_FLAG_SAFETY_ARMED``; the link is up
+while autopilot heartbeats arrive within ``link_timeout``; the bridge's own HEARTBEAT
+(MAV_TYPE_GCS) every ``heartbeat_period`` feeds ArduSub's GCS failsafe.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -28,6 +42,34 @@ log = logging.getLogger("hil.bridge.mavlink")
 
 UINT16_MAX = 65535
 """RC_CHANNELS_OVERRIDE: leave this channel alone."""
+
+PILOT_INPUTS = (
+    "RCMAP_PITCH",
+    "RCMAP_ROLL",
+    "RCMAP_THROTTLE",
+    "RCMAP_YAW",
+    "RCMAP_FORWARD",
+    "RCMAP_LATERAL",
+)
+"""ArduSub's pilot-input channel map (defaults 1 to 6 in this order)."""
+
+NEUTRALISED = range(1, 7)
+"""RC channels that ArduSub's pilot-input failsafe sets to 1500 µs (set_neutral_controls)."""
+
+GCS_SYSID = ("MAV_GCS_SYSID", "SYSID_MYGCS")
+"""The GCS id parameter: ArduPilot 4.7 and later, then the name of earlier firmware."""
+
+MOTOR_FUNCTIONS = range(33, 45)
+"""SERVOn_FUNCTION of ArduSub's motors 1-12."""
+
+FS_PILOT_TIMEOUT_RANGE = (0.1, 3.0)
+"""Range of ArduSub's FS_PILOT_TIMEOUT [s]."""
+
+PARAM_RETRY_S = 0.5
+"""Time between repeats of an unanswered parameter read or set [s]."""
+
+ACK_TEXT_WAIT_S = 0.3
+"""How long a refusal waits for the autopilot's STATUSTEXT that explains it [s]."""
 
 MAVLINK_SCHEMA: dict = {
     "type": "object",
@@ -43,13 +85,20 @@ MAVLINK_SCHEMA: dict = {
         "source_component": {"type": "integer", "minimum": 0, "maximum": 255, "default": 190},
         "target_system": {"type": "integer", "minimum": 1, "maximum": 255, "default": 1},
         "target_component": {"type": "integer", "minimum": 0, "maximum": 255, "default": 1},
+        "output": {
+            "type": "string",
+            "enum": ["passthrough", "manual_control"],
+            "default": "passthrough",
+            "description": "passthrough: one RC channel per thruster (RCINn); manual_control: "
+            "surge and yaw through ArduSub's mixer",
+        },
         "channels": {
             "type": "array",
-            "items": {"type": "integer", "minimum": 1, "maximum": 8},
+            "items": {"type": "integer", "minimum": 1, "maximum": 18},
             "minItems": 2,
             "maxItems": 2,
             "default": [1, 2],
-            "description": "RC channel of the left and right thruster",
+            "description": "passthrough: RC channel of the left and right thruster",
         },
         "servo_outputs": {
             "type": "array",
@@ -61,12 +110,75 @@ MAVLINK_SCHEMA: dict = {
         },
         "heartbeat_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
         "link_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 3.0},
+        "param_timeout": {
+            "type": "number",
+            "exclusiveMinimum": 0,
+            "default": 3.0,
+            "description": "time the autopilot has to answer the parameter checks [s]",
+        },
     },
 }
 
 
+def expected_function(output: str, channel: int) -> str:
+    """What ``SERVOn_FUNCTION`` of a thruster output must be, in words."""
+    return f"{50 + channel} (RCIN{channel})" if output == "passthrough" else "33-44 (a motor)"
+
+
+def check_parameters(
+    params: Mapping[str, Any], watchdog: float, values: Mapping[str, float]
+) -> tuple[list[str], dict[str, float]]:
+    """The problems with the autopilot's parameter ``values`` for this bridge, and the values
+    the bridge must set. Pure: the sentences name each parameter and its value."""
+    output = params["output"]
+    problems: list[str] = []
+    for n, channel in zip(params["servo_outputs"], params["channels"], strict=True):
+        name = f"SERVO{n}_FUNCTION"
+        if name not in values:
+            problems.append(f"{name}: no answer from the autopilot")
+            continue
+        value = int(values[name])
+        ok = value == 50 + channel if output == "passthrough" else value in MOTOR_FUNCTIONS
+        if not ok:
+            want = expected_function(output, channel)
+            problems.append(f"{name} is {value}, expected {want}")
+    gcs = next((name for name in GCS_SYSID if name in values), None)
+    if gcs is None:
+        problems.append(f"neither {' nor '.join(GCS_SYSID)} answered (the GCS id)")
+    elif int(values[gcs]) != params["source_system"]:
+        problems.append(
+            f"{gcs} is {int(values[gcs])}, but the bridge is system {params['source_system']}: "
+            "ArduSub ignores overrides from any other system"
+        )
+    if output == "passthrough":
+        for name in PILOT_INPUTS:
+            if name not in values:
+                problems.append(f"{name}: no answer from the autopilot")
+            elif int(values[name]) in params["channels"]:
+                problems.append(
+                    f"{name} is {int(values[name])}: that channel carries a thruster, so "
+                    "ArduSub's mixer would also read it as pilot input"
+                )
+    if "FS_PILOT_INPUT" not in values:
+        problems.append("FS_PILOT_INPUT: no answer from the autopilot")
+    elif int(values["FS_PILOT_INPUT"]) == 0:
+        problems.append(
+            "FS_PILOT_INPUT is 0 (disabled): nothing would stop the thrusters if the bridge "
+            "died; set 1 (neutral) or 2 (disarm)"
+        )
+    low, high = FS_PILOT_TIMEOUT_RANGE
+    wanted = {"FS_PILOT_TIMEOUT": min(max(watchdog, low), high), "RC_OVERRIDE_TIME": watchdog}
+    to_set = {}
+    for name, value in wanted.items():
+        if name not in values:
+            problems.append(f"{name}: no answer from the autopilot")
+        elif abs(values[name] - value) > 1e-3:
+            to_set[name] = value
+    return problems, to_set
+
+
 class MavlinkBackend(ThrusterBackend):
-    """Per-thruster PWM through RC passthrough on an ArduSub autopilot."""
+    """Per-thruster PWM (RC pass-through) or surge and yaw (MANUAL_CONTROL) on ArduSub."""
 
     name = "mavlink"
 
@@ -74,21 +186,43 @@ class MavlinkBackend(ThrusterBackend):
         super().__init__(len(maps))
         self.params = params
         self.maps = list(maps)
+        self.output = params["output"]
+        self.watchdog = 0.12
         self.conn: Any = None
         self.mavlink: Any = None
         self.setpoints = tuple(m.neutral_setpoint("pwm") for m in self.maps)
         self.servo: tuple[int, ...] | None = None
         self.device_armed = False
         self.counters = {"messages": 0, "malformed": 0, "link_losses": 0, "acks": 0}
-        self.last_ack: tuple[int, int] | None = None
+        self.values: dict[str, float] = {}
+        self.problems: list[str] | None = None
+        self.texts: list[tuple[float, str]] = []
+        self._pending: set[str] = set()
+        self._to_set: dict[str, float] = {}
+        self._checks_since: float | None = None
+        self._next_request = 0.0
+        self._refusal: str | None = None
+        self._failed_ack: tuple[float, int, int] | None = None
         self._last_heartbeat: float | None = None
         self._next_heartbeat = 0.0
         self._connected = False
+        if self.output == "passthrough":
+            pilot = sorted(set(params["channels"]) - set(NEUTRALISED))
+            if pilot:
+                log.warning(
+                    "channels %s: ArduSub's pilot-input failsafe neutralises RC1-RC6 only; on a "
+                    "vehicle without RC receiver a dead bridge's last thrust holds on these",
+                    pilot,
+                )
+
+    def set_watchdog(self, seconds: float) -> None:
+        self.watchdog = seconds
 
     def limits(self) -> list[tuple[float, float]]:
         return [m.plant_limits() for m in self.maps]
 
     def _open(self) -> None:
+        os.environ.setdefault("MAVLINK20", "1")  # RC channels 9-18 and the extended messages
         from pymavlink import mavutil
 
         self.mavlink = mavutil.mavlink
@@ -99,15 +233,80 @@ class MavlinkBackend(ThrusterBackend):
             source_component=self.params["source_component"],
             dialect="ardupilotmega",
         )
-        log.info("MAVLink on %s", self.params["connection"])
+        log.info("MAVLink on %s (%s)", self.params["connection"], self.output)
 
-    def service(self, t: float) -> None:
-        if self.conn is None:
-            try:
-                self._open()
-            except OSError as error:
-                log.warning("cannot open %s: %s", self.params["connection"], error)
+    # --- the parameter checks of each connection ---
+    def _start_checks(self, t: float) -> None:
+        names = [f"SERVO{n}_FUNCTION" for n in self.params["servo_outputs"]]
+        names += [*GCS_SYSID, "FS_PILOT_INPUT", "FS_PILOT_TIMEOUT", "RC_OVERRIDE_TIME"]
+        if self.output == "passthrough":
+            names += PILOT_INPUTS
+        self.values = {}
+        self.problems = None
+        self._to_set = {}
+        self._pending = set(names)
+        self._checks_since = t
+        self._next_request = t
+
+    def _param_value(self, name: str, value: float) -> None:
+        self.values[name] = value
+        self._pending.discard(name)
+        if name in GCS_SYSID:
+            self._pending -= set(GCS_SYSID)  # the firmware has one of the two names
+
+    def _run_checks(self, t: float) -> None:
+        if self._checks_since is None:
+            return
+        overdue = t - self._checks_since > self.params["param_timeout"]
+        if not self._pending:
+            problems, to_set = check_parameters(self.params, self.watchdog, self.values)
+            if not to_set or overdue:
+                self._finish_checks(problems, to_set)
                 return
+            if to_set != self._to_set:
+                self._next_request = t
+            self._to_set = to_set
+        elif overdue:
+            problems, to_set = check_parameters(self.params, self.watchdog, self.values)
+            self._finish_checks(problems, to_set)
+            return
+        if t < self._next_request:
+            return
+        self._next_request = t + PARAM_RETRY_S
+        mav, target = self.conn.mav, self.params["target_system"]
+        component = self.params["target_component"]
+        for name in sorted(self._pending):
+            mav.param_request_read_send(target, component, name.encode(), -1)
+        for name, value in self._to_set.items():
+            log.info("setting %s = %g (was %g)", name, value, self.values[name])
+            mav.param_set_send(
+                target, component, name.encode(), value, self.mavlink.MAV_PARAM_TYPE_REAL32
+            )
+
+    def _finish_checks(self, problems: list[str], to_set: dict[str, float]) -> None:
+        for name, value in to_set.items():
+            problems.append(
+                f"{name} is {self.values[name]:g}, and the autopilot did not take {value:g} "
+                "(the bridge's watchdog)"
+            )
+        self.problems = problems
+        self._checks_since = None
+        for problem in problems:
+            log.error("autopilot parameters: %s", problem)
+        if not problems:
+            log.info("autopilot parameters checked: %s", dict(sorted(self.values.items())))
+
+    def not_ready(self) -> str | None:
+        if self.problems is None:
+            return "checking the autopilot's parameters"
+        return "; ".join(self.problems) or None
+
+    def refusal(self) -> str | None:
+        why, self._refusal = self._refusal, None
+        return why
+
+    # --- the link ---
+    def _receive(self, t: float) -> None:
         mav = self.mavlink
         target = self.params["target_system"]
         while True:
@@ -118,7 +317,7 @@ class MavlinkBackend(ThrusterBackend):
                 log.debug("receive error: %s", error)
                 continue
             if msg is None:
-                break
+                return
             kind = msg.get_type()
             if kind == "BAD_DATA":
                 self.counters["malformed"] += 1
@@ -131,11 +330,41 @@ class MavlinkBackend(ThrusterBackend):
                 self.device_armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             elif kind == "SERVO_OUTPUT_RAW":
                 self.servo = tuple(
-                    getattr(msg, f"servo{i}_raw") for i in self.params["servo_outputs"]
+                    getattr(msg, f"servo{i}_raw", 0) for i in self.params["servo_outputs"]
                 )
-            elif kind == "COMMAND_ACK":
+            elif kind == "PARAM_VALUE":
+                self._param_value(msg.param_id.rstrip("\x00"), float(msg.param_value))
+            elif kind == "STATUSTEXT":
+                log.info("autopilot: %s", msg.text)
+                self.texts = [*self.texts[-9:], (t, msg.text)]
+            elif kind == "COMMAND_ACK" and msg.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.counters["acks"] += 1
-                self.last_ack = (msg.command, msg.result)
+                if msg.result != mav.MAV_RESULT_ACCEPTED:
+                    self._failed_ack = (t, msg.result, len(self.texts))
+
+    def _explain_refusal(self, t: float) -> None:
+        """A failed ARM/DISARM with the autopilot's texts since (or just before) it."""
+        if self._failed_ack is None:
+            return
+        at, result, _ = self._failed_ack
+        recent = [text for when, text in self.texts if at - ACK_TEXT_WAIT_S <= when]
+        said = [text for text in recent if text.startswith(("PreArm", "Arm", "Disarm"))]
+        if not said and t - at < ACK_TEXT_WAIT_S:
+            return
+        name = self.mavlink.enums["MAV_RESULT"][result].name
+        self._refusal = f"ArduSub: {'; '.join(said) or 'no reason given'} ({name})"
+        self._failed_ack = None
+        log.warning("the autopilot refused: %s", self._refusal)
+
+    def service(self, t: float) -> None:
+        if self.conn is None:
+            try:
+                self._open()
+            except OSError as error:
+                log.warning("cannot open %s: %s", self.params["connection"], error)
+                return
+        self._receive(t)
+        self._explain_refusal(t)
         up = (
             self._last_heartbeat is not None
             and t - self._last_heartbeat <= self.params["link_timeout"]
@@ -144,11 +373,17 @@ class MavlinkBackend(ThrusterBackend):
             self.counters["link_losses"] += 1
             log.warning("no autopilot heartbeat for %.1f s", t - (self._last_heartbeat or 0.0))
             self.servo = None
+            self.problems = None
+            self._checks_since = None
         if up and not self._connected:
             self._next_heartbeat = t  # a udpin link can answer only once the peer has spoken
+            self._start_checks(t)
         self._connected = up
+        if up:
+            self._run_checks(t)
         if t >= self._next_heartbeat:
             self._next_heartbeat = t + self.params["heartbeat_period"]
+            mav = self.mavlink
             self.conn.mav.heartbeat_send(
                 mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE
             )
@@ -159,11 +394,10 @@ class MavlinkBackend(ThrusterBackend):
     def _command_arm(self, value: int) -> None:
         if self.conn is None:
             return
-        mav = self.mavlink
         self.conn.mav.command_long_send(
             self.params["target_system"],
             self.params["target_component"],
-            mav.MAV_CMD_COMPONENT_ARM_DISARM,
+            self.mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
             0,
             value,
             0,
@@ -175,11 +409,14 @@ class MavlinkBackend(ThrusterBackend):
         )
 
     def arm(self, t: float) -> None:
+        self._failed_ack = None
+        self._refusal = None
         self._command_arm(1)
 
     def disarm(self, t: float) -> None:
         self._command_arm(0)
 
+    # --- thrust ---
     def override(self, pwm: Sequence[int]) -> list[int]:
         """The RC_CHANNELS_OVERRIDE values for per-thruster pulse widths ``pwm`` [µs]: 8
         channels in MAVLink 1, 18 in MAVLink 2 (whichever pymavlink speaks)."""
@@ -189,15 +426,28 @@ class MavlinkBackend(ThrusterBackend):
             values[channel - 1] = int(value)
         return values
 
+    def manual_control(self, thrust: Sequence[float]) -> tuple[int, int]:
+        """MANUAL_CONTROL (x, r) in [-1000, 1000] for thrust (left, right) [N]: x the surge as a
+        share of the pair's forward limit, r the yaw (positive: left ahead of right, turning
+        to starboard, as ArduSub's yaw)."""
+        full = sum(hi for _, hi in self.limits())
+        x = 1000.0 * (thrust[0] + thrust[1]) / full
+        r = 1000.0 * (thrust[0] - thrust[1]) / full
+        return round(min(max(x, -1000.0), 1000.0)), round(min(max(r, -1000.0), 1000.0))
+
+    def _send(self, thrust: Sequence[float]) -> None:
+        target, component = self.params["target_system"], self.params["target_component"]
+        if self.output == "manual_control":
+            x, r = self.manual_control(thrust)
+            self.conn.mav.manual_control_send(target, x, 0, 500, r, 0)
+        else:
+            setpoints = [m.setpoint(F, "pwm") for m, F in zip(self.maps, thrust, strict=True)]
+            self.conn.mav.rc_channels_override_send(target, component, *self.override(setpoints))
+
     def set_thrust(self, t: float, thrust: Sequence[float]) -> None:
         self.setpoints = tuple(m.setpoint(F, "pwm") for m, F in zip(self.maps, thrust, strict=True))
-        if self.conn is None:
-            return
-        self.conn.mav.rc_channels_override_send(
-            self.params["target_system"],
-            self.params["target_component"],
-            *self.override(self.setpoints),
-        )
+        if self.conn is not None:
+            self._send(thrust)
 
     def read_telemetry(self) -> BackendTelemetry:
         servo = self.servo
@@ -214,16 +464,21 @@ class MavlinkBackend(ThrusterBackend):
         )
 
     def close(self) -> None:
+        """Neutral, then disarm, waiting briefly for the autopilot's COMMAND_ACK."""
         if self.conn is None:
             return
-        neutral = [m.neutral_setpoint("pwm") for m in self.maps]
+        mav = self.mavlink
         try:
-            self.conn.mav.rc_channels_override_send(
-                self.params["target_system"],
-                self.params["target_component"],
-                *self.override(neutral),
-            )
-            self._command_arm(0)
+            self._send([0.0] * self.n)
+            for _ in range(2):  # one repeat if the first disarm went unanswered
+                self._command_arm(0)
+                ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
+                if ack is not None and ack.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+                    if ack.result != mav.MAV_RESULT_ACCEPTED:
+                        log.warning("the autopilot refused to disarm (result %d)", ack.result)
+                    break
+            else:
+                log.warning("no COMMAND_ACK to the disarm at shutdown")
             self.conn.close()
         except OSError as error:
             log.warning("closing MAVLink: %s", error)

@@ -80,3 +80,167 @@ def test_link_loss_disarms_and_heartbeats_back_stay_disarmed():
     finally:
         driver.close()
         peer.close()
+
+
+WATCHDOG = 0.12  # s: three periods of a 25 Hz controller, the default
+PREARM = "PreArm: Compass not calibrated"
+
+
+def mavlink_driver(port: int, **mavlink) -> Driver:
+    return Driver(
+        bridge_stack("mavlink", mavlink={"connection": f"udpin:127.0.0.1:{port}", **mavlink})
+    )
+
+
+def connect_and_arm(driver: Driver, thrust: list[float]) -> dict:
+    """Connect (parameter checks included), ask to arm, and return the last status."""
+    driver.run(0.5, lambda d: d.command(thrust))
+    driver.arm()
+    driver.run(0.5, lambda d: d.command(thrust))
+    return driver.status()
+
+
+@pytest.mark.parametrize("thrust", [[300.0, -300.0], [-300.0, 300.0], [400.0, 400.0]])
+def test_a_yaw_or_surge_command_moves_the_two_thrusters_and_nothing_else(thrust):
+    port = free_udp_port()
+    driver = mavlink_driver(port)
+    peer = ArduSubPeer(port)
+    try:
+        assert connect_and_arm(driver, thrust)["state"] == "armed", driver.status()
+        driver.run(0.4, lambda d: d.command(thrust))
+        expected = [MAP.setpoint(F, "pwm") for F in thrust]
+        assert peer.armed and peer.outputs[-1][1][:2] == tuple(expected)
+        # from connect to full thrust, armed, motors 3-6 (ArduSub's mixer) never left neutral
+        changes = peer.output_changes()
+        assert len(changes) > 2 and all(out[2:6] == (1500,) * 4 for _, out in changes)
+        # the parameters the bridge set at connect: the autopilot's timeouts are its watchdog
+        assert peer.params["RC_OVERRIDE_TIME"] == pytest.approx(WATCHDOG)
+        assert peer.params["FS_PILOT_TIMEOUT"] == pytest.approx(WATCHDOG)
+    finally:
+        driver.close()
+        peer.close()
+
+
+def test_the_default_pilot_map_would_roll_the_vehicle_so_the_bridge_refuses_to_arm():
+    port = free_udp_port()
+    driver = mavlink_driver(port)
+    peer = ArduSubPeer(port, params={"RCMAP_PITCH": 1, "RCMAP_ROLL": 2})  # ArduSub's defaults
+    try:
+        status = connect_and_arm(driver, [300.0, -300.0])
+        assert status["state"] == "disarmed"
+        assert "RCMAP_PITCH is 1: that channel carries a thruster" in status["reason"]
+        assert "RCMAP_ROLL is 2" in status["reason"]
+        assert peer.events("arm") == [] and not peer.armed
+    finally:
+        driver.close()
+        peer.close()
+
+
+def test_a_dead_bridge_stops_the_thrust_at_the_motors_within_the_watchdog():
+    port = free_udp_port()
+    driver = mavlink_driver(port)
+    peer = ArduSubPeer(port, params={"FS_GCS_TIMEOUT": 1.5})
+    try:
+        assert connect_and_arm(driver, [500.0, -500.0])["state"] == "armed"
+        driver.run(0.3, lambda d: d.command([500.0, -500.0]))
+        assert peer.outputs[-1][1][:2] != (1500, 1500)
+        # the bridge process dies: no close, no neutral, no disarm; nothing more is sent
+        last = max(t for t, kind, _ in peer.log if kind == "override")
+        time.sleep(2.0)
+        stopped = next(t for t, out in peer.output_changes(last) if out[:2] == (1500, 1500))
+        print(f"last override -> thrusters neutral at the motors: {(stopped - last) * 1e3:.0f} ms")
+        assert stopped - last <= WATCHDOG + 0.05  # ArduSub checks at 50 Hz, the peer as often
+        assert [text for _, text in peer.failsafes] == ["Lost manual control", "GCS Failsafe"]
+        assert not peer.armed  # and the GCS failsafe disarmed it
+    finally:
+        driver.close()
+        peer.close()
+
+
+@pytest.mark.parametrize(
+    ("params", "firmware", "reason"),
+    [
+        ({"SERVO2_FUNCTION": 34}, "4.7", "SERVO2_FUNCTION is 34, expected 52 (RCIN2)"),
+        ({"MAV_GCS_SYSID": 1}, "4.7", "MAV_GCS_SYSID is 1, but the bridge is system 255"),
+        ({"SYSID_MYGCS": 254}, "4.5", "SYSID_MYGCS is 254, but the bridge is system 255"),
+        ({"FS_PILOT_INPUT": 0}, "4.7", "FS_PILOT_INPUT is 0 (disabled)"),
+    ],
+)
+def test_a_wrong_parameter_refuses_to_arm_naming_it(params, firmware, reason):
+    port = free_udp_port()
+    driver = mavlink_driver(port)
+    peer = ArduSubPeer(port, params=params, firmware=firmware)
+    try:
+        status = connect_and_arm(driver, [300.0, 300.0])
+        assert status["state"] == "disarmed"
+        assert status["reason"].startswith("arm refused: ") and reason in status["reason"]
+        assert peer.events("arm") == []
+        assert all(v[:2] == [1500, 1500] for v in peer.events("override"))
+    finally:
+        driver.close()
+        peer.close()
+
+
+def test_older_firmware_names_the_gcs_id_sysid_mygcs_and_arms():
+    port = free_udp_port()
+    driver = mavlink_driver(port)
+    peer = ArduSubPeer(port, firmware="4.5")
+    try:
+        assert connect_and_arm(driver, [300.0, 300.0])["state"] == "armed"
+        assert "SYSID_MYGCS" in peer.events("param_read")
+    finally:
+        driver.close()
+        peer.close()
+
+
+def test_an_override_timeout_the_autopilot_will_not_take_refuses_to_arm():
+    port = free_udp_port()
+    driver = mavlink_driver(port, param_timeout=0.3)
+    peer = ArduSubPeer(port, read_only=frozenset({"RC_OVERRIDE_TIME"}))
+    try:
+        status = connect_and_arm(driver, [300.0, 300.0])
+        assert "RC_OVERRIDE_TIME is 3, and the autopilot did not take 0.12" in status["reason"]
+        assert status["state"] == "disarmed" and peer.events("arm") == []
+    finally:
+        driver.close()
+        peer.close()
+
+
+def test_a_prearm_refusal_is_reported_with_ardusubs_text():
+    port = free_udp_port()
+    driver = mavlink_driver(port)
+    peer = ArduSubPeer(port, prearm=PREARM)
+    try:
+        status = connect_and_arm(driver, [300.0, 300.0])
+        assert peer.events("arm") == [1.0] and not peer.armed
+        assert status["state"] == "disarmed"
+        assert status["reason"] == f"arm refused: ArduSub: {PREARM} (MAV_RESULT_FAILED)"
+        peer.prearm = None  # the cause is fixed: a new arm request arms
+        driver.arm()
+        driver.run(0.5, lambda d: d.command([300.0, 300.0]))
+        assert driver.status()["state"] == "armed" and peer.armed
+    finally:
+        driver.close()
+        peer.close()
+
+
+def test_manual_control_mode_sends_surge_and_yaw_to_ardusubs_mixer():
+    port = free_udp_port()
+    driver = mavlink_driver(port, output="manual_control")
+    motors = {"SERVO1_FUNCTION": 33, "SERVO2_FUNCTION": 34, "RCMAP_PITCH": 1, "RCMAP_ROLL": 2}
+    peer = ArduSubPeer(port, params=motors)
+    limit = sum(hi for _, hi in driver.node.limits)
+    try:
+        assert connect_and_arm(driver, [300.0, -300.0])["state"] == "armed", driver.status()
+        x, y, z, r = peer.events("manual")[-1]
+        assert (x, y, z) == (0, 0, 500) and r == round(1000 * 600.0 / limit)  # pure yaw
+        out = peer.outputs[-1][1]
+        assert out[0] > 1500 > out[1] and out[4:6] == (1500, 1500)  # no roll, no heave
+        driver.run(0.2, lambda d: d.command([400.0, 400.0]))
+        assert peer.events("manual")[-1] == (round(1000 * 800.0 / limit), 0, 500, 0)
+    finally:
+        driver.close()
+        time.sleep(0.2)
+        peer.close()
+    assert peer.events("manual")[-1] == (0, 0, 500, 0)  # neutral, then disarm at shutdown
+    assert [k for _, k, _ in peer.log if k in ("manual", "disarm")][-1] == "disarm"
