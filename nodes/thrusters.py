@@ -9,9 +9,9 @@ Each step, in this order of precedence:
 2. Not armed: zero thrust. Hardware backends start disarmed, and disarm on any fault (device
    fault bits, a lost link, a device that disarms itself or does not confirm arming within
    ``arm_timeout``, or refuses the arm); the backend may also refuse an arm before asking the
-   device (``not_ready``: e.g. an autopilot parameter is wrong); only a new ``safety/arm``
-   message (``hil arm``) arms again. The emulated
-   pair starts armed, since it moves nothing real.
+   device (``not_ready``: e.g. an autopilot parameter is wrong), and a lasting refusal is
+   named in ``bridge/status`` ``refusal``; only a new ``safety/arm`` message (``hil arm``)
+   arms again. The emulated pair starts armed, since it moves nothing real.
 3. Watchdog: a command older than ``watchdog`` [s] (default three periods of the stack's
    controller) or marked failsafe gives zero thrust, and ``watchdog`` is reported true.
 4. Otherwise the commanded thrust, clipped to each thruster's limits (saturation flags), and
@@ -132,6 +132,7 @@ class Thrusters(Node):
         self.armed_since: float | None = None
         self.confirmed = not self.hardware
         self.reason = "disarmed at start" if self.hardware else "emulated thrusters"
+        self.refusal = ""
         self.connected = not self.hardware
         self.command: list[float] = [0.0, 0.0]
         self.last_arm_ns: int | None = None
@@ -156,8 +157,10 @@ class Thrusters(Node):
             self.reason = "arm refused: device not connected"
         elif (why := self.backend.not_ready()) is not None:
             self.reason = f"arm refused: {why}"
+            self.refusal = "" if self.backend.checking() else why
         elif not self.armed:
             log.info("%s: armed at t = %.3f s by %s", self.name, t, message["source"])
+            self.refusal = ""
             self.armed = True
             self.confirmed = not self.hardware
             self.armed_since = t
@@ -171,6 +174,7 @@ class Thrusters(Node):
             return
         refused = self.backend.refusal()
         if refused is not None:
+            self.refusal = refused
             self._disarm(t, f"arm refused: {refused}")
             return
         if self.confirmed:
@@ -279,6 +283,7 @@ class Thrusters(Node):
             "backend": self.backend_name,
             "state": state,
             "reason": self.reason[:200],
+            "refusal": self.refusal[:200],
             "connected": self.connected,
             "armed": self.armed,
             "device_armed": tel.armed,

@@ -86,6 +86,10 @@ class ThrusterBackend(ABC):
         """Why the device must not be armed now (a sentence), or None when it may."""
         return None
 
+    def checking(self) -> bool:
+        """True while ``not_ready`` is a passing state (checks still running), not a fault."""
+        return False
+
     def refusal(self) -> str | None:
         """The device's refusal of the last arm or disarm, once (then None), in its words."""
         return None

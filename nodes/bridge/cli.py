@@ -3,8 +3,9 @@
 They reach ``hil`` through the ``auv_hil.commands`` entry point (runtime/ never imports
 nodes/). ``hil arm`` and ``hil estop`` publish one message and repeat it until
 ``bridge/status`` confirms, so a lost sample or a bridge that is still starting is no problem;
-they exit 0 once confirmed, 1 with the bridge's reason otherwise: at once when the bridge (or
-the device through it, e.g. ArduSub's "PreArm: ..." text) refuses the arm.
+they exit 0 once confirmed, 1 with the bridge's reason otherwise: at once when ``bridge/status``
+names a lasting ``refusal`` (the device's own, e.g. ArduSub's "PreArm: ..." text, or a wrong
+autopilot parameter).
 """
 
 from __future__ import annotations
@@ -125,7 +126,7 @@ def cmd_arm(args: argparse.Namespace) -> int:
         return status["state"] == "armed" if arm else not status["armed"]
 
     def refused(status: dict) -> bool:
-        return arm and status["reason"].startswith("arm refused")
+        return arm and bool(status.get("refusal"))
 
     return publish_until(args, "safety/arm", "auv.ArmCommand", payload, confirmed, refused)
 

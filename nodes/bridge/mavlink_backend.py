@@ -301,6 +301,9 @@ class MavlinkBackend(ThrusterBackend):
             return "checking the autopilot's parameters"
         return "; ".join(self.problems) or None
 
+    def checking(self) -> bool:
+        return self.problems is None
+
     def refusal(self) -> str | None:
         why, self._refusal = self._refusal, None
         return why

@@ -176,7 +176,7 @@ class ArduSubPeer:
             if now >= next_servo:
                 next_servo = now + 0.05
                 self.conn.mav.servo_output_raw_send(int(now * 1e6) & 0xFFFFFFFF, 0, *out)
-            msg = self.conn.recv_match(blocking=True, timeout=0.002)
+            msg = self.conn.recv_match(blocking=True, timeout=0.005)
             if msg is not None:
                 self._handle(msg, time.monotonic())
 
