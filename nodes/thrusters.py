@@ -6,7 +6,9 @@ Each step, in this order of precedence:
 1. ``safety/estop`` engaged: zero thrust, disarmed, arming refused (wins over everything).
    (The emulated backend listens to ``safety/*`` only with ``safety_inputs: true``: those
    topics come from tools such as ``hil arm``, not from a node of the stack.)
-2. Not armed: zero thrust. Hardware backends start disarmed, and disarm on any fault (device
+2. Not armed, or arming not yet confirmed by the device: zero thrust (an output the device does
+   not gate by its own armed state, such as an autopilot's RC pass-through, moves only once
+   the device said it armed). Hardware backends start disarmed, and disarm on any fault (device
    fault bits, a lost link, a device that disarms itself or does not confirm arming within
    ``arm_timeout``, or refuses the arm); the backend may also refuse an arm before asking the
    device (``not_ready``: e.g. an autopilot parameter is wrong), and a lasting refusal is
@@ -238,7 +240,7 @@ class Thrusters(Node):
 
         cmd = inputs["thrusters/cmd"]
         stale = cmd is None or t - self.stamp_time(cmd) > self.watchdog
-        if estop or not self.armed or stale or cmd["failsafe"]:
+        if estop or not (self.armed and self.confirmed) or stale or cmd["failsafe"]:
             self.command, saturated = [0.0, 0.0], [False, False]
         else:
             self.command, saturated = self._limit(list(cmd["thrust"]))

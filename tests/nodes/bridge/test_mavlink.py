@@ -215,6 +215,9 @@ def test_a_prearm_refusal_is_reported_with_ardusubs_text():
         assert peer.events("arm") == [1.0] and not peer.armed
         assert status["state"] == "disarmed"
         assert status["reason"] == f"arm refused: ArduSub: {PREARM} (MAV_RESULT_FAILED)"
+        assert status["refusal"] == f"ArduSub: {PREARM} (MAV_RESULT_FAILED)"
+        # pass-through ignores ArduSub's armed state: the bridge sent no thrust while refused
+        assert all(v[:2] == [1500, 1500] for v in peer.events("override"))
         peer.prearm = None  # the cause is fixed: a new arm request arms
         driver.arm()
         driver.run(0.5, lambda d: d.command([300.0, 300.0]))
@@ -238,6 +241,10 @@ def test_manual_control_mode_sends_surge_and_yaw_to_ardusubs_mixer():
         assert out[0] > 1500 > out[1] and out[4:6] == (1500, 1500)  # no roll, no heave
         driver.run(0.2, lambda d: d.command([400.0, 400.0]))
         assert peer.events("manual")[-1] == (round(1000 * 800.0 / limit), 0, 500, 0)
+        assert peer.outputs[-1][1][:2] != (1500, 1500)
+        time.sleep(0.3)  # the bridge stops sending: the pilot-input failsafe, neutral input
+        assert peer.outputs[-1][1][:6] == (1500,) * 6
+        assert [text for _, text in peer.failsafes] == ["Lost manual control"]
     finally:
         driver.close()
         time.sleep(0.2)
