@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 import threading
@@ -13,6 +14,15 @@ from pathlib import Path
 from runtime import config
 
 NS = 1_000_000_000
+PREARM = "PreArm: Compass not calibrated"
+"""An ArduSub arming refusal, as its STATUSTEXT says it."""
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
 
 
 def hil_argv() -> list[str]:

@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
 import pytest
 from ardusub_peer import ArduSubPeer
-from bridge_kit import Driver, bridge_stack
+from bridge_kit import PREARM, Driver, bridge_stack, free_udp_port
 
 from nodes.bridge.thrustmap import ThrustMap
 
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def test_arm_override_matching_the_map_and_disarm_at_shutdown():
@@ -83,7 +76,6 @@ def test_link_loss_disarms_and_heartbeats_back_stay_disarmed():
 
 
 WATCHDOG = 0.12  # s: three periods of a 25 Hz controller, the default
-PREARM = "PreArm: Compass not calibrated"
 
 
 def mavlink_driver(port: int, **mavlink) -> Driver:

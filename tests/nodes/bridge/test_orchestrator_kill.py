@@ -13,9 +13,8 @@ from pathlib import Path
 import pytest
 import yaml
 from ardusub_peer import ArduSubPeer
-from bridge_kit import Device, hil_argv
+from bridge_kit import PREARM, Device, free_udp_port, hil_argv
 from hil_testkit import children_of, gone, pick_port
-from test_mavlink import PREARM, free_udp_port
 
 from nodes.bridge.thrustmap import ThrustMap
 
