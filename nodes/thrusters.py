@@ -6,10 +6,14 @@ Each step, in this order of precedence:
 1. ``safety/estop`` engaged: zero thrust, disarmed, arming refused (wins over everything).
    (The emulated backend listens to ``safety/*`` only with ``safety_inputs: true``: those
    topics come from tools such as ``hil arm``, not from a node of the stack.)
-2. Not armed: zero thrust. Hardware backends start disarmed, and disarm on any fault (device
+2. Not armed, or arming not yet confirmed by the device: zero thrust (an output the device does
+   not gate by its own armed state, such as an autopilot's RC pass-through, moves only once
+   the device said it armed). Hardware backends start disarmed, and disarm on any fault (device
    fault bits, a lost link, a device that disarms itself or does not confirm arming within
-   ``arm_timeout``); only a new ``safety/arm`` message (``hil arm``) arms again. The emulated
-   pair starts armed, since it moves nothing real.
+   ``arm_timeout``, or refuses the arm); the backend may also refuse an arm before asking the
+   device (``not_ready``: e.g. an autopilot parameter is wrong), and a lasting refusal is
+   named in ``bridge/status`` ``refusal``; only a new ``safety/arm`` message (``hil arm``)
+   arms again. The emulated pair starts armed, since it moves nothing real.
 3. Watchdog: a command older than ``watchdog`` [s] (default three periods of the stack's
    controller) or marked failsafe gives zero thrust, and ``watchdog`` is reported true.
 4. Otherwise the commanded thrust, clipped to each thruster's limits (saturation flags), and
@@ -122,6 +126,7 @@ class Thrusters(Node):
         self.backend = make_backend(self.backend_name, p, self.thruster, self.dt)
         self.limits = self.backend.limits()
         self.watchdog = float(p.get("watchdog") or WATCHDOG_PERIODS / controller_rate(spec.stack))
+        self.backend.set_watchdog(self.watchdog)
         default_slew = 4.0 * max(abs(x) for pair in self.limits for x in pair)
         self.slew_rate = p.get("slew_rate") or (default_slew if self.hardware else None)
         # declared state of the safety logic
@@ -129,6 +134,7 @@ class Thrusters(Node):
         self.armed_since: float | None = None
         self.confirmed = not self.hardware
         self.reason = "disarmed at start" if self.hardware else "emulated thrusters"
+        self.refusal = ""
         self.connected = not self.hardware
         self.command: list[float] = [0.0, 0.0]
         self.last_arm_ns: int | None = None
@@ -151,8 +157,12 @@ class Thrusters(Node):
             self.reason = "arm refused: e-stop engaged"
         elif not self.backend.is_connected():
             self.reason = "arm refused: device not connected"
+        elif (why := self.backend.not_ready()) is not None:
+            self.reason = f"arm refused: {why}"
+            self.refusal = "" if self.backend.checking() else why
         elif not self.armed:
             log.info("%s: armed at t = %.3f s by %s", self.name, t, message["source"])
+            self.refusal = ""
             self.armed = True
             self.confirmed = not self.hardware
             self.armed_since = t
@@ -163,6 +173,11 @@ class Thrusters(Node):
         """Confirm arming, or disarm: device faults, a device that disarmed itself or never
         armed within ``arm_timeout``. Until confirmed, faults latched before the ARM count not."""
         if not (self.armed and self.hardware):
+            return
+        refused = self.backend.refusal()
+        if refused is not None:
+            self.refusal = refused
+            self._disarm(t, f"arm refused: {refused}")
             return
         if self.confirmed:
             if tel.faults:
@@ -225,7 +240,7 @@ class Thrusters(Node):
 
         cmd = inputs["thrusters/cmd"]
         stale = cmd is None or t - self.stamp_time(cmd) > self.watchdog
-        if estop or not self.armed or stale or cmd["failsafe"]:
+        if estop or not (self.armed and self.confirmed) or stale or cmd["failsafe"]:
             self.command, saturated = [0.0, 0.0], [False, False]
         else:
             self.command, saturated = self._limit(list(cmd["thrust"]))
@@ -270,6 +285,7 @@ class Thrusters(Node):
             "backend": self.backend_name,
             "state": state,
             "reason": self.reason[:200],
+            "refusal": self.refusal[:200],
             "connected": self.connected,
             "armed": self.armed,
             "device_armed": tel.armed,

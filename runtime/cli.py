@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 import yaml
 
 from runtime import config as config_mod
+from runtime import lifeline
 from runtime.config import ConfigError, Stack
 from runtime.errors import explain, require_mcap
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
@@ -262,6 +263,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
+    lifeline.bind()
     from runtime.process import run_node
 
     stack = load_stack(args, identity=args.name)
@@ -269,6 +271,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 
 def cmd_record(args: argparse.Namespace) -> int:
+    lifeline.bind()
     from runtime.recorder import RECORDER, run_recorder
 
     stack = load_stack(args, identity=RECORDER)
