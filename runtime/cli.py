@@ -524,6 +524,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_fault)
 
+    from runtime.campaign.command import add_parser as add_campaign
+
+    add_campaign(sub)
+
     for ep in entry_points(group=COMMAND_GROUP):
         ep.load()(sub)
     return parser

@@ -1,0 +1,127 @@
+"""The ``hil campaign`` subcommand: load the campaign, fan its runs out, write the results."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+import yaml
+
+from runtime.campaign import spec as spec_mod
+from runtime.campaign.execute import Progress, run_all
+from runtime.campaign.results import complete_rows, write_csv, write_report
+from runtime.campaign.run import EXECUTORS, Job, finished_row
+from runtime.executors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNTIME
+
+
+def jobs_of(campaign: spec_mod.Campaign, out: Path, executor: str) -> list[Job]:
+    """One job per run of ``campaign``, recording under ``out``."""
+    return [
+        Job(
+            id=run.id,
+            base=str(campaign.base),
+            overrides={"clock.duration": campaign.duration, **run.overrides(campaign.fixed)},
+            seed=run.seed,
+            epoch_ns=campaign.epoch_ns,
+            spec=str(out / "spec.yaml"),
+            figures=campaign.figures,
+            out=str(out),
+            executor=executor,
+        )
+        for run in campaign.runs
+    ]
+
+
+def run_campaign(
+    path: Path,
+    out: Path | None = None,
+    workers: int = 2,
+    address: str | None = None,
+    executor: str = "sim",
+    resume: bool = False,
+) -> int:
+    """``hil campaign``: every run recorded and checked; results.csv and report.md in ``out``."""
+    from runtime.cli import find_config
+
+    campaign = spec_mod.load(Path(path), find_config)
+    out = Path(out or Path("campaigns") / campaign.name).resolve()
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    (out / "spec.yaml").write_text(yaml.safe_dump(campaign.check, sort_keys=False))
+    shutil.copyfile(campaign.source, out / "campaign.yaml")
+    jobs = jobs_of(campaign, out, executor)
+    rows: dict[str, dict] = {}
+    if resume:
+        for job in jobs:
+            row = finished_row(job)
+            if row is not None:
+                rows[job.id] = row
+    todo = [job for job in jobs if job.id not in rows]
+    if resume:
+        print(f"resume: {len(rows)} runs already complete, {len(todo)} to run", file=sys.stderr)
+    progress = Progress(len(jobs), skipped=len(rows))
+
+    def on_row(row: dict) -> None:
+        rows[row["id"]] = row
+        progress.count(row)
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    finished = True
+    try:
+        if todo:
+            finished = run_all(todo, campaign.time_limit, workers, address, on_row, say)
+    except KeyboardInterrupt:
+        finished = False
+    finally:
+        progress.close()
+        table = complete_rows(campaign, rows)
+        note = "" if finished else "; interrupted, `--resume` runs the rest"
+        write_csv(out / "results.csv", campaign, table)
+        write_report(out, campaign, table, {j.id: j for j in jobs}, note)
+    passed = sum(r["result"] == "pass" for r in table)
+    errors = sum(r["result"] == "error" for r in table)
+    print(
+        f"{campaign.name}: {len(table)}/{len(jobs)} runs, {passed} pass, "
+        f"{len(table) - passed - errors} fail, {errors} did not finish; "
+        f"{out / 'results.csv'}, {out / 'report.md'}"
+    )
+    if not finished:
+        return EXIT_INTERRUPTED
+    return EXIT_RUNTIME if errors else EXIT_OK
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    return run_campaign(
+        Path(args.spec),
+        Path(args.out) if args.out else None,
+        args.workers,
+        args.address,
+        args.executor,
+        args.resume,
+    )
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``hil campaign`` on the ``hil`` subcommands."""
+    p = sub.add_parser("campaign", help="Monte Carlo sweep of a stack on Ray, every run checked")
+    p.add_argument("spec", help="campaign YAML (configs/campaigns/...)")
+    p.add_argument("--out", help="results folder (default campaigns/<name>)")
+    p.add_argument(
+        "--workers", type=_positive, default=2, help="local Ray workers (default 2; 1 runs "
+        "in process when Ray is not installed)",
+    )  # fmt: skip
+    p.add_argument("--address", help="join this Ray cluster (e.g. ray://head:10001 or auto)")
+    p.add_argument("--executor", choices=EXECUTORS, default="sim", help="hil sim (default) or "
+                   "a lockstep hil up on its own port per run")  # fmt: skip
+    p.add_argument("--resume", action="store_true", help="skip runs already complete in --out")
+    p.set_defaults(func=cmd_campaign)
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value

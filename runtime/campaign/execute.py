@@ -1,0 +1,218 @@
+"""Fanning the runs of a campaign out: one Ray task per run (a local Ray started here, or a
+cluster joined with an address), or, without Ray and with one worker, one run after another in
+this process. A run that raises, overruns its time limit or whose worker dies is an error row
+with the reason; the campaign goes on. Ctrl-C cancels what is in flight and keeps what finished.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TextIO
+
+from runtime.campaign.run import Job, error_row, execute, job_data
+from runtime.config import ConfigError
+
+Row = dict[str, Any]
+OnRow = Callable[[Row], None]
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+"""The folder holding runtime/ and nodes/: on the workers' import path."""
+
+POLL_S = 0.5
+"""How often the driver looks at the runs in flight for results and overruns [s]."""
+
+
+class Progress:
+    """Runs done / failed / left, runs per minute and time left: a bar on a terminal, else lines."""
+
+    def __init__(self, total: int, stream: TextIO | None = None, skipped: int = 0) -> None:
+        self.total = total
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self.done = skipped
+        self.failed = 0
+        self.skipped = skipped
+        self.start = time.monotonic()
+
+    def line(self) -> str:
+        """The progress figures as one line."""
+        ran = self.done - self.skipped
+        minutes = (time.monotonic() - self.start) / 60.0
+        rate = ran / minutes if minutes > 0 and ran else 0.0
+        left = self.total - self.done
+        eta = f"{left / rate:.1f} min left" if rate else "time left unknown"
+        return (
+            f"{self.done}/{self.total} done, {self.failed} failed, {left} left, "
+            f"{rate:.1f} runs/min, {eta}"
+        )
+
+    def count(self, row: Row) -> None:
+        """One more run finished; print where the campaign stands."""
+        self.done += 1
+        self.failed += row.get("result") != "pass"
+        if self.tty:
+            width = 30
+            filled = round(width * self.done / max(self.total, 1))
+            bar = "#" * filled + "." * (width - filled)
+            print(f"\r[{bar}] {self.line()}", end="", file=self.stream, flush=True)
+        else:
+            print(f"{row['id']} {row['result']}: {self.line()}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.tty:
+            print(file=self.stream, flush=True)
+
+
+def ray_available() -> bool:
+    """Whether the ``campaign`` extra (Ray) is installed."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _task(job: dict[str, Any], time_limit: float) -> Row:
+    """The Ray task body: one run."""
+    return execute(Job(**job), time_limit)
+
+
+@contextmanager
+def ray_session(workers: int, address: str | None):
+    """A Ray driver: the one already open in this process, a cluster at ``address``, or a local
+    Ray with ``workers`` CPUs (dashboard off, quiet); yields the number of task slots."""
+    import ray
+
+    if ray.is_initialized():
+        yield min(workers, int(ray.cluster_resources().get("CPU", workers)))
+        return
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    path = os.pathsep.join(p for p in (str(PROJECT_ROOT), os.environ.get("PYTHONPATH")) if p)
+    options: dict[str, Any] = {
+        "logging_level": logging.ERROR,
+        "log_to_driver": False,
+        "runtime_env": {"env_vars": {"PYTHONPATH": path, "RAY_USAGE_STATS_ENABLED": "0"}},
+    }
+    if address:
+        ray.init(address=address, **options)
+        slots = int(ray.cluster_resources().get("CPU", 1))
+    else:
+        ray.init(num_cpus=workers, include_dashboard=False, **options)
+        slots = workers
+    try:
+        yield slots
+    finally:
+        ray.shutdown()
+
+
+def _reason(error: BaseException) -> str:
+    """One line saying why a task gave no row."""
+    import ray.exceptions as rex
+
+    if isinstance(error, rex.RayTaskError):
+        cause = error.cause
+        return f"raised {type(cause).__name__}: {cause}"[:300].replace("\n", " ")
+    if isinstance(error, rex.TaskCancelledError):
+        return "cancelled"
+    if isinstance(error, rex.WorkerCrashedError | rex.NodeDiedError):
+        return "killed: its worker died"
+    return f"{type(error).__name__}: {error}"[:300].replace("\n", " ")
+
+
+def run_on_ray(
+    jobs: Iterable[Job], time_limit: float, workers: int, address: str | None, on_row: OnRow
+) -> bool:
+    """Every job as a Ray task, at most one per slot in flight; False if interrupted."""
+    import ray
+
+    with ray_session(workers, address) as slots:
+        remote = ray.remote(num_cpus=1, max_retries=0)(_task)
+        pending = deque(jobs)
+        inflight: dict[Any, tuple[Job, float]] = {}
+        try:
+            while pending or inflight:
+                while pending and len(inflight) < slots:
+                    job = pending.popleft()
+                    ref = remote.remote(job_data(job), time_limit)
+                    inflight[ref] = (job, time.monotonic())
+                ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
+                for ref in ready:
+                    job, start = inflight.pop(ref)
+                    try:
+                        on_row(ray.get(ref))
+                    except ray.exceptions.RayError as error:
+                        on_row(error_row(job, _reason(error), time.monotonic() - start))
+                now = time.monotonic()
+                for ref, (job, start) in list(inflight.items()):
+                    if now - start > time_limit:
+                        ray.cancel(ref, force=True)
+                        del inflight[ref]
+                        reason = f"killed: time limit {time_limit:g} s exceeded"
+                        on_row(error_row(job, reason, now - start))
+        except KeyboardInterrupt:
+            for ref in inflight:
+                ray.cancel(ref, force=True)
+            return False
+    return True
+
+
+class _Overrun(Exception):
+    """Raised by the alarm when an in-process run overruns its time limit."""
+
+
+def _alarm(*_: Any) -> None:
+    raise _Overrun
+
+
+def run_in_process(jobs: Iterable[Job], time_limit: float, on_row: OnRow) -> bool:
+    """Every job one after another in this process; False if interrupted."""
+    previous = signal.signal(signal.SIGALRM, _alarm)
+    try:
+        for job in jobs:
+            start = time.monotonic()
+            signal.setitimer(signal.ITIMER_REAL, time_limit)
+            try:
+                row = execute(job, time_limit)
+            except _Overrun:
+                row = error_row(job, f"stopped: time limit {time_limit:g} s exceeded")
+            except KeyboardInterrupt:
+                return False
+            except Exception as error:  # a run that raises is recorded; the campaign goes on
+                reason = f"raised {type(error).__name__}: {error}"[:300].replace("\n", " ")
+                row = error_row(job, reason, time.monotonic() - start)
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+            on_row(row)
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+    return True
+
+
+def run_all(
+    jobs: list[Job],
+    time_limit: float,
+    workers: int,
+    address: str | None,
+    on_row: OnRow,
+    say: Callable[[str], None],
+) -> bool:
+    """Ray when it is installed (or asked for), else in process with one worker."""
+    if ray_available():
+        where = address or f"a local Ray with {workers} worker{'s' * (workers > 1)}"
+        say(f"running {len(jobs)} runs on {where}")
+        return run_on_ray(jobs, time_limit, workers, address, on_row)
+    if address or workers > 1:
+        raise ConfigError(
+            "--workers/--address: Ray is not installed (pip install 'auv-hil[campaign]'); "
+            "--workers 1 runs the campaign in this process"
+        )
+    say(f"Ray is not installed: running the {len(jobs)} runs one after another in this process")
+    return run_in_process(jobs, time_limit, on_row)

@@ -1,0 +1,185 @@
+"""One run of a campaign, as a worker executes it: ``hil sim`` (or a lockstep ``hil up`` on its
+own port) recording to DIR/runs/<id>.mcap, then ``hil check`` on that file, then its digest.
+
+The result is a row of results.csv, also written to DIR/runs/<id>.json, the last file a run
+writes: a run whose MCAP and JSON are both there is complete (``--resume`` skips it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from mcap.reader import make_reader
+
+from runtime import keys
+
+EXECUTORS = ("sim", "lockstep")
+
+PASS, FAIL, ERROR = "pass", "fail", "error"
+"""A run's result: every bound held, a bound failed, or the run did not finish (the reason)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """Everything a worker needs for one run, as plain data (it travels to other machines)."""
+
+    id: str
+    base: str
+    overrides: dict[str, Any]
+    seed: int
+    epoch_ns: int
+    spec: str
+    figures: dict[str, str]
+    out: str
+    executor: str = "sim"
+
+    @property
+    def mcap(self) -> Path:
+        return Path(self.out) / "runs" / f"{self.id}.mcap"
+
+    @property
+    def result_file(self) -> Path:
+        return Path(self.out) / "runs" / f"{self.id}.json"
+
+    @property
+    def pid_file(self) -> Path:
+        return Path(self.out) / "runs" / f"{self.id}.pid"
+
+    def argv(self, record: bool = True) -> list[str]:
+        """The ``hil sim`` arguments of this run (``record``: with its ``--record`` path)."""
+        out = [self.base]
+        for key, value in self.overrides.items():
+            out += ["--set", f"{key}={json.dumps(value)}"]
+        out += ["--seed", str(self.seed), "--epoch-ns", str(self.epoch_ns)]
+        if record:
+            out += ["--record", str(self.mcap)]
+        return out
+
+    def command(self) -> str:
+        """The shell command that reproduces this run alone."""
+        return "hil sim " + shlex.join(self.argv())
+
+
+def stream_digest(path: Path) -> str:
+    """A hash of the recorded stream: per data topic its messages' stamps, seq and payload bytes
+    in order, the topics in name order. ``stats/*`` (wall-clock diagnostics) and the file's
+    own headers are left out, so equal streams give equal digests whoever recorded them."""
+    per_topic: dict[str, Any] = {}
+    stats = keys.stats("")
+    with open(path, "rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+            if channel.topic.startswith(stats):
+                continue
+            h = per_topic.setdefault(channel.topic, hashlib.sha256())
+            h.update(message.publish_time.to_bytes(8, "little"))
+            h.update(message.sequence.to_bytes(8, "little"))
+            h.update(len(message.data).to_bytes(8, "little"))
+            h.update(message.data)
+    total = hashlib.sha256()
+    for topic in sorted(per_topic):
+        total.update(topic.encode() + b"\0" + per_topic[topic].digest())
+    return total.hexdigest()
+
+
+def figure(figures: Mapping[str, Any], dotted: str) -> Any:
+    """The figure at ``dotted`` (``supervisor.final_distance``) of ``hil check``, or None."""
+    node: Any = figures
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _simulate(job: Job) -> int:
+    """``hil sim`` through its own parser and command function, in this process."""
+    from runtime.cli import build_parser
+
+    args = build_parser().parse_args(["sim", *job.argv(), "--quiet"])
+    return args.func(args)
+
+
+def _lockstep(job: Job, time_limit: float) -> int:
+    """``hil up --clock lockstep`` on a free loopback port, as a child process."""
+    from runtime.transport import free_local_endpoint
+
+    argv = [sys.executable, "-m", "runtime.cli", "up", *job.argv(), "--clock", "lockstep"]
+    argv += ["--listen", free_local_endpoint()]
+    done = subprocess.run(argv, timeout=time_limit, check=False, stdin=subprocess.DEVNULL)
+    return done.returncode
+
+
+def execute(job: Job, time_limit: float = 3600.0) -> dict[str, Any]:
+    """Run, record and check ``job``; its row of results.csv (also left in ``job.result_file``)."""
+    from runtime.check import check
+
+    job.mcap.parent.mkdir(parents=True, exist_ok=True)
+    job.pid_file.write_text(str(os.getpid()))
+    start = time.monotonic()
+    row: dict[str, Any] = {"id": job.id, "seed": job.seed, "mcap": str(job.mcap)}
+    try:
+        with (
+            open(job.mcap.with_suffix(".log"), "w") as log,
+            contextlib.redirect_stdout(log),
+            contextlib.redirect_stderr(log),
+        ):
+            if job.executor == "lockstep":
+                code = _lockstep(job, time_limit)
+            else:
+                code = _simulate(job)
+        result = check(job.mcap, Path(job.spec))
+        row["exit_code"] = code
+        row["result"] = PASS if result.ok else FAIL
+        row["failed_bounds"] = " ".join(v.where for v in result.verdicts if not v.ok)
+        row["error"] = ""
+        for column, dotted in job.figures.items():
+            row[column] = figure(result.figures, dotted)
+        row["digest"] = stream_digest(job.mcap)
+        row["wall_time_s"] = round(time.monotonic() - start, 3)
+        checked = result.to_json()
+        job.result_file.write_text(json.dumps({"row": row, "check": checked}, default=str))
+    finally:
+        job.pid_file.unlink(missing_ok=True)
+    return row
+
+
+def error_row(job: Job, reason: str, wall_time: float | None = None) -> dict[str, Any]:
+    """The row of a run that raised, overran its time limit or was killed."""
+    return {
+        "id": job.id,
+        "seed": job.seed,
+        "mcap": str(job.mcap),
+        "result": ERROR,
+        "failed_bounds": "",
+        "error": reason,
+        "wall_time_s": None if wall_time is None else round(wall_time, 3),
+    }
+
+
+def finished_row(job: Job) -> dict[str, Any] | None:
+    """The row of a run already complete on disk (MCAP and check result), else None."""
+    if not job.mcap.exists() or not job.result_file.exists():
+        return None
+    try:
+        saved = json.loads(job.result_file.read_text())
+    except ValueError:
+        return None
+    if not saved.get("check", {}).get("figures", {}).get("run", {}).get("complete"):
+        return None
+    return saved["row"]
+
+
+def job_data(job: Job) -> dict[str, Any]:
+    """``job`` as plain data (for a task's argument)."""
+    return asdict(job)
