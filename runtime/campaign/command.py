@@ -10,7 +10,7 @@ from pathlib import Path
 import yaml
 
 from runtime.campaign import spec as spec_mod
-from runtime.campaign.execute import Progress, run_all
+from runtime.campaign.execute import Progress, check_workers, run_all
 from runtime.campaign.results import complete_rows, write_csv, write_report
 from runtime.campaign.run import EXECUTORS, Job, finished_row
 from runtime.executors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNTIME
@@ -22,7 +22,7 @@ def jobs_of(campaign: spec_mod.Campaign, out: Path, executor: str) -> list[Job]:
         Job(
             id=run.id,
             base=str(campaign.base),
-            overrides={"clock.duration": campaign.duration, **run.overrides(campaign.fixed)},
+            overrides=run.overrides(campaign.fixed),
             seed=run.seed,
             epoch_ns=campaign.epoch_ns,
             spec=str(out / "spec.yaml"),
@@ -46,6 +46,7 @@ def run_campaign(
     from runtime.cli import find_config
 
     campaign = spec_mod.load(Path(path), find_config)
+    check_workers(workers, address)
     out = Path(out or Path("campaigns") / campaign.name).resolve()
     (out / "runs").mkdir(parents=True, exist_ok=True)
     (out / "spec.yaml").write_text(yaml.safe_dump(campaign.check, sort_keys=False))

@@ -17,7 +17,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TextIO
 
-from runtime.campaign.run import Job, error_row, execute, job_data
+from runtime.campaign.run import Job, error_row, execute, finished_row, job_data
 from runtime.config import ConfigError
 
 Row = dict[str, Any]
@@ -158,8 +158,11 @@ def run_on_ray(
                         reason = f"killed: time limit {time_limit:g} s exceeded"
                         on_row(error_row(job, reason, now - start))
         except KeyboardInterrupt:
-            for ref in inflight:
+            for ref, (job, _) in inflight.items():
                 ray.cancel(ref, force=True)
+                row = finished_row(job)  # it may have finished as the interrupt came
+                if row is not None:
+                    on_row(row)
             return False
     return True
 
@@ -196,6 +199,15 @@ def run_in_process(jobs: Iterable[Job], time_limit: float, on_row: OnRow) -> boo
     return True
 
 
+def check_workers(workers: int, address: str | None) -> None:
+    """Fail with one sentence when Ray is needed (more than one worker, a cluster) but absent."""
+    if (address or workers > 1) and not ray_available():
+        raise ConfigError(
+            "--workers/--address: Ray is not installed (pip install 'auv-hil[campaign]'); "
+            "--workers 1 runs the campaign in this process"
+        )
+
+
 def run_all(
     jobs: list[Job],
     time_limit: float,
@@ -204,15 +216,11 @@ def run_all(
     on_row: OnRow,
     say: Callable[[str], None],
 ) -> bool:
-    """Ray when it is installed (or asked for), else in process with one worker."""
+    """Ray when it is installed, else (one worker) in this process."""
+    check_workers(workers, address)
     if ray_available():
         where = address or f"a local Ray with {workers} worker{'s' * (workers > 1)}"
         say(f"running {len(jobs)} runs on {where}")
         return run_on_ray(jobs, time_limit, workers, address, on_row)
-    if address or workers > 1:
-        raise ConfigError(
-            "--workers/--address: Ray is not installed (pip install 'auv-hil[campaign]'); "
-            "--workers 1 runs the campaign in this process"
-        )
     say(f"Ray is not installed: running the {len(jobs)} runs one after another in this process")
     return run_in_process(jobs, time_limit, on_row)

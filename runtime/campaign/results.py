@@ -97,8 +97,8 @@ def _plots(folder: Path, campaign: Campaign, rows: Sequence[Row]) -> list[str]:
         import matplotlib.pyplot as plt
     except ImportError:
         return []
-    written = []
-    if campaign.heatmap:
+    written: list[str] = []
+    if campaign.heatmap and rows:
         x, y = campaign.heatmap
         xs, ys, grid = pass_rates(rows, x, y)
         fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(xs), 1.2 + 0.5 * len(ys)))
@@ -181,10 +181,12 @@ def write_report(
             figure = row.get(campaign.worst_by) if campaign.worst_by else None
             shown = f", {campaign.worst_by} = {figure:.4g}" if isinstance(figure, float) else ""
             values = ", ".join(f"{a} = {_label(row[a])}" for a in campaign.axes)
+            job = jobs[row["id"]]
             lines += [
-                f"- `{row['id']}` ({values}, seed {row['seed']}): **{row['result']}**{shown}: {why}",
+                f"- `{row['id']}` ({values}, seed {row['seed']}): **{row['result']}**{shown}: "
+                f"{why}",
                 "",
-                f"  ```\n  {jobs[row['id']].command()}\n  ```",
+                f"  ```\n  {job.command()}\n  hil check {job.mcap} --spec {job.spec}\n  ```",
                 "",
             ]
     (folder / "report.md").write_text("\n".join(lines))

@@ -134,10 +134,7 @@ def execute(job: Job, time_limit: float = 3600.0) -> dict[str, Any]:
             contextlib.redirect_stdout(log),
             contextlib.redirect_stderr(log),
         ):
-            if job.executor == "lockstep":
-                code = _lockstep(job, time_limit)
-            else:
-                code = _simulate(job)
+            code = _lockstep(job, time_limit) if job.executor == "lockstep" else _simulate(job)
         result = check(job.mcap, Path(job.spec))
         row["exit_code"] = code
         row["result"] = PASS if result.ok else FAIL

@@ -194,6 +194,7 @@ def load(path: Path, find_config: Any) -> Campaign:
     except ConfigError as error:
         raise ConfigError(f"set: {error}") from None
     duration = _number(raw, "duration", base_stack.config["clock"].get("duration"))
+    fixed = {"clock.duration": duration, **fixed}
     runs: list[Run] = []
     seen: set[str] = set()
     for values in _combinations(raw, axes):

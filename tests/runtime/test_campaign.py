@@ -1,0 +1,221 @@
+"""``hil campaign`` on a real local Ray (2 CPUs, started once for this module).
+
+Each run is a real ``hil sim`` recording read back by ``hil check``; results.csv must hold the
+very figures ``hil check --json`` gives on each run's MCAP, failures must carry their reason,
+and the per-run stream digests must not depend on the worker count or on Ray at all.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shlex
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from hil_testkit import REPO, hil_argv, run_hil
+
+from runtime.campaign import spec as spec_mod
+from runtime.campaign.command import run_campaign
+from runtime.campaign.execute import ray_session
+from runtime.campaign.run import figure, stream_digest
+from runtime.cli import find_config, main
+
+pytestmark = pytest.mark.slow
+
+SMOKE = REPO / "configs" / "campaigns" / "smoke.yaml"
+
+
+@pytest.fixture(scope="module")
+def ray_address():
+    """One local Ray for the whole module (2 CPUs); its address lets other drivers join."""
+    import ray
+
+    with ray_session(2, None):
+        yield ray.get_runtime_context().gcs_address
+
+
+@pytest.fixture(scope="module")
+def smoke_two(ray_address, tmp_path_factory) -> Path:
+    """The smoke campaign with 2 workers."""
+    out = tmp_path_factory.mktemp("smoke2")
+    assert run_campaign(SMOKE, out, workers=2) == 0
+    return out
+
+
+def read_rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "results.csv") as stream:
+        return list(csv.DictReader(stream))
+
+
+def variant(tmp_path: Path, **changes) -> Path:
+    """The smoke campaign with some keys replaced, written beside the test's files."""
+    raw = yaml.safe_load(SMOKE.read_text())
+    raw.update(changes)
+    path = tmp_path / "campaign.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+def as_cell(value) -> str:
+    """A figure as results.csv writes it."""
+    if value is None:
+        return ""
+    if isinstance(value, list | dict | bool):
+        return json.dumps(value)
+    return str(value)
+
+
+def test_smoke_rows_are_the_figures_of_hil_check(smoke_two, tmp_path):
+    campaign = spec_mod.load(SMOKE, find_config)
+    rows = read_rows(smoke_two)
+    assert [r["id"] for r in rows] == [run.id for run in campaign.runs]
+    assert len(rows) == 4
+    for row in rows:
+        assert row["result"] == "pass", row
+        done = run_hil(
+            "check", row["mcap"], "--json", "--spec", str(smoke_two / "spec.yaml"), cwd=tmp_path
+        )
+        assert done.returncode == 0, done.stdout
+        checked = json.loads(done.stdout)
+        for column, dotted in campaign.figures.items():
+            assert row[column] == as_cell(figure(checked["figures"], dotted)), column
+        assert row["digest"] == stream_digest(Path(row["mcap"]))
+    assert float(rows[0]["final_distance"]) > 0.0
+    report = (smoke_two / "report.md").read_text()
+    assert "![pass rate](heatmap.png)" in report and (smoke_two / "heatmap.png").exists()
+    assert "| 0 | 100% | 100% |" in report
+
+
+def test_the_reported_command_reproduces_the_run(smoke_two, tmp_path):
+    report = (smoke_two / "report.md").read_text()
+    command = next(
+        line.strip() for line in report.splitlines() if line.strip().startswith("hil sim")
+    )
+    assert "--seed" in command and "--set" in command
+    row = next(r for r in read_rows(smoke_two) if r["mcap"] in command)
+    mine = tmp_path / "again.mcap"
+    argv = shlex.split(command)[2:]
+    argv[argv.index("--record") + 1] = str(mine)
+    done = run_hil("sim", *argv, "--quiet", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert stream_digest(mine) == row["digest"]
+
+
+def test_one_worker_gives_the_same_digests(smoke_two, tmp_path):
+    assert run_campaign(SMOKE, tmp_path, workers=1) == 0
+    one = {r["id"]: r["digest"] for r in read_rows(tmp_path)}
+    two = {r["id"]: r["digest"] for r in read_rows(smoke_two)}
+    assert one == two
+    assert len(set(two.values())) >= 3  # the current changes the stream
+
+
+def test_a_failed_bound_a_killed_run_and_an_overrun_are_recorded(ray_address, tmp_path):
+    speed, long = "environment.current.speed", "clock.duration"
+    path = variant(
+        tmp_path,
+        axes={speed: [0.0, 0.3], long: [10, 5000, 5001]},
+        combine="list",
+        points=[{speed: 0.0, long: 10}, {speed: 0.3, long: 10}, {speed: 0.0, long: 5000},
+                {speed: 0.0, long: 5001}],
+        check={"extends": "default", "supervisor": {"V_c": {"max": 0.2}}},
+        time_limit=20,
+    )  # fmt: skip
+    campaign = spec_mod.load(path, find_config)
+    victim = campaign.runs[2].id
+    out = tmp_path / "out"
+    pid_file = out / "runs" / f"{victim}.pid"
+    killed: list[int] = []
+
+    def kill_when_started() -> None:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if pid_file.exists() and pid_file.read_text():
+                time.sleep(1.0)
+                pid = int(pid_file.read_text())
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+                return
+            time.sleep(0.1)
+
+    killer = threading.Thread(target=kill_when_started)
+    killer.start()
+    code = run_campaign(path, out, workers=2)
+    killer.join()
+    assert killed, "the long run never started"
+    assert code == 3  # some runs did not finish
+    rows = {r["id"]: r for r in read_rows(out)}
+    assert len(rows) == 4
+    slow, fast = campaign.runs[0].id, campaign.runs[1].id
+    assert rows[slow]["result"] == "pass", rows[slow]
+    assert rows[fast]["result"] == "fail"
+    assert rows[fast]["failed_bounds"] == "supervisor.V_c"
+    assert rows[victim]["result"] == "error"
+    assert rows[victim]["error"] == "killed: its worker died"
+    overrun = rows[campaign.runs[3].id]
+    assert overrun["result"] == "error"
+    assert overrun["error"] == "killed: time limit 20 s exceeded"
+
+
+def test_resume_after_an_interrupt_runs_only_what_is_missing(ray_address, tmp_path, capfd):
+    out = tmp_path / "out"
+    runs = out / "runs"
+    proc = subprocess.Popen(
+        [*hil_argv(), "campaign", str(SMOKE), "--out", str(out), "--address", ray_address],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and not list(runs.glob("*.json")):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in (out / "report.md").read_text()
+    before = {p.stem: p.stat().st_mtime_ns for p in runs.glob("*.json")}
+    kept = read_rows(out)
+    assert 0 < len(before) < 4 and len(kept) == len(before)
+    capfd.readouterr()
+    assert run_campaign(SMOKE, out, workers=2, resume=True) == 0
+    err = capfd.readouterr().err
+    assert f"resume: {len(before)} runs already complete, {4 - len(before)} to run" in err
+    after = {p.stem: p.stat().st_mtime_ns for p in runs.glob("*.json")}
+    assert len(after) == 4
+    assert all(after[k] == v for k, v in before.items())
+    assert len(read_rows(out)) == 4
+
+
+def test_a_bad_axis_key_fails_before_anything_runs(tmp_path, capsys):
+    bad = "nodes.controller.gains.k9"
+    path = variant(tmp_path, axes={bad: [1.0, 2.0]})
+    out = tmp_path / "out"
+    assert main(["campaign", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    sim = run_hil("sim", "positioning", "--set", f"{bad}=1", "--no-record", cwd=tmp_path)
+    assert sim.returncode == 2
+    assert sim.stderr.strip().removeprefix("hil: config error: ") in err
+    assert not out.exists()
+
+
+def test_without_ray_one_worker_runs_in_process(smoke_two, tmp_path):
+    blocker = tmp_path / "no_ray" / "ray"
+    blocker.mkdir(parents=True)
+    (blocker / "__init__.py").write_text("raise ImportError('ray is blocked for this test')\n")
+    env = {**os.environ, "PYTHONPATH": f"{blocker.parent}{os.pathsep}{REPO}"}
+    argv = [*hil_argv(), "campaign", str(SMOKE), "--out", str(tmp_path / "out")]
+    two = subprocess.run([*argv, "--workers", "2"], env=env, capture_output=True, text=True)
+    assert two.returncode == 2 and "Ray is not installed" in two.stderr
+    one = subprocess.run([*argv, "--workers", "1"], env=env, capture_output=True, text=True)
+    assert one.returncode == 0, one.stderr
+    assert "running the 4 runs one after another in this process" in one.stderr
+    digests = {r["id"]: r["digest"] for r in read_rows(tmp_path / "out")}
+    assert digests == {r["id"]: r["digest"] for r in read_rows(smoke_two)}
