@@ -85,7 +85,11 @@ def _order(text: str) -> tuple[int, Any]:
 
 
 def _label(value: Any) -> str:
-    return f"{value:.4g}" if isinstance(value, float) else json.dumps(value)
+    """An axis value, short enough for a table cell or a tick label."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    text = json.dumps(value)
+    return text if len(text) <= 16 else text[:14] + "…"
 
 
 def _plots(folder: Path, campaign: Campaign, rows: Sequence[Row]) -> list[str]:

@@ -219,3 +219,20 @@ def test_without_ray_one_worker_runs_in_process(smoke_two, tmp_path):
     assert "running the 4 runs one after another in this process" in one.stderr
     digests = {r["id"]: r["digest"] for r in read_rows(tmp_path / "out")}
     assert digests == {r["id"]: r["digest"] for r in read_rows(smoke_two)}
+
+
+def test_the_shipped_campaigns_load_with_their_runs():
+    counts = {"smoke": 4, "current_envelope": 7 * 8 * 3, "mismatch": 7 * 2 * 2}
+    for name, count in counts.items():
+        campaign = spec_mod.load(REPO / "configs" / "campaigns" / f"{name}.yaml", find_config)
+        assert len(campaign.runs) == count, name
+        assert len({run.id for run in campaign.runs}) == count, name
+    envelope = spec_mod.load(REPO / "configs" / "campaigns" / "current_envelope.yaml", find_config)
+    speeds = {run.values["environment.current.speed"] for run in envelope.runs}
+    assert speeds == {0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6}
+    warned = {
+        run.values["environment.current.speed"]
+        for run in envelope.runs
+        if any("(7) k1 > 2 Vc/gamma" in w for w in run.warnings)
+    }
+    assert warned == {0.3, 0.4, 0.5, 0.6}  # k1 = 0.04 > 2 Vc / 15 m only below 0.3 m/s
