@@ -67,6 +67,7 @@ def timed_campaign(path: Path, out: Path, workers: int) -> dict[str, Any]:
 def timed_loop(campaign: spec_mod.Campaign, out: Path) -> dict[str, Any]:
     """The plain loop: ``hil sim`` then ``hil check`` as subprocesses, one run after another."""
     jobs = jobs_of(campaign, out, "sim")
+    out.mkdir(parents=True, exist_ok=True)
     (out / "spec.yaml").write_text(yaml.safe_dump(campaign.check))
     start = time.monotonic()
     for job in jobs:
