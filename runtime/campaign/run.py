@@ -18,7 +18,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from mcap.reader import make_reader
 
@@ -110,13 +110,15 @@ def _simulate(job: Job) -> int:
     return args.func(args)
 
 
-def _lockstep(job: Job, time_limit: float) -> int:
-    """``hil up --clock lockstep`` on a free loopback port, as a child process."""
+def _lockstep(job: Job, time_limit: float, log: TextIO) -> int:
+    """``hil up --clock lockstep`` on a free loopback port, a child process writing to ``log``."""
     from runtime.transport import free_local_endpoint
 
     argv = [sys.executable, "-m", "runtime.cli", "up", *job.argv(), "--clock", "lockstep"]
     argv += ["--listen", free_local_endpoint()]
-    done = subprocess.run(argv, timeout=time_limit, check=False, stdin=subprocess.DEVNULL)
+    done = subprocess.run(
+        argv, timeout=time_limit, check=False, stdin=subprocess.DEVNULL, stdout=log, stderr=log
+    )
     return done.returncode
 
 
@@ -134,7 +136,7 @@ def execute(job: Job, time_limit: float = 3600.0) -> dict[str, Any]:
             contextlib.redirect_stdout(log),
             contextlib.redirect_stderr(log),
         ):
-            code = _lockstep(job, time_limit) if job.executor == "lockstep" else _simulate(job)
+            code = _lockstep(job, time_limit, log) if job.executor == "lockstep" else _simulate(job)
         result = check(job.mcap, Path(job.spec))
         row["exit_code"] = code
         row["result"] = PASS if result.ok else FAIL
