@@ -117,13 +117,15 @@ def test_one_worker_gives_the_same_digests(smoke_two, tmp_path):
 
 
 def test_a_failed_bound_a_killed_run_and_an_overrun_are_recorded(ray_address, tmp_path):
-    speed, long = "environment.current.speed", "clock.duration"
+    speed, long, timeout = (
+        "environment.current.speed", "clock.duration", "nodes.supervisor.timeout"
+    )  # fmt: skip
     path = variant(
         tmp_path,
-        axes={speed: [0.0, 0.3], long: [10, 5000, 5001]},
+        axes={speed: [0.0, 0.3], long: [10, 6000], timeout: [400, 6000]},
         combine="list",
-        points=[{speed: 0.0, long: 10}, {speed: 0.3, long: 10}, {speed: 0.0, long: 5000},
-                {speed: 0.0, long: 5001}],
+        points=[{speed: 0.0, long: 10, timeout: 400}, {speed: 0.3, long: 10, timeout: 400},
+                {speed: 0.0, long: 6000, timeout: 6000}, {speed: 0.3, long: 6000, timeout: 6000}],
         check={"extends": "default", "supervisor": {"V_c": {"max": 0.2}}},
         time_limit=20,
     )  # fmt: skip
@@ -236,3 +238,14 @@ def test_the_shipped_campaigns_load_with_their_runs():
         if any("(7) k1 > 2 Vc/gamma" in w for w in run.warnings)
     }
     assert warned == {0.3, 0.4, 0.5, 0.6}  # k1 = 0.04 > 2 Vc / 15 m only below 0.3 m/s
+
+
+def test_lockstep_runs_give_the_digests_of_hil_sim(ray_address, tmp_path):
+    path = variant(tmp_path, axes={"environment.current.speed": [0.3]}, duration=10)
+    assert run_campaign(path, tmp_path / "sim", workers=1) == 0
+    assert run_campaign(path, tmp_path / "lock", workers=1, executor="lockstep") == 0
+    sim, lock = read_rows(tmp_path / "sim"), read_rows(tmp_path / "lock")
+    assert len(sim) == len(lock) == 1
+    assert lock[0]["result"] == "pass", lock[0]
+    assert sim[0]["digest"] == lock[0]["digest"]
+    assert Path(lock[0]["mcap"]).read_bytes() != Path(sim[0]["mcap"]).read_bytes()
