@@ -4,3 +4,6 @@ spec.py reads the campaign file and expands it into runs, run.py is one run (the
 executes), execute.py fans the runs out over Ray (or runs them one after another), results.py
 writes results.csv and report.md, command.py is the subcommand.
 """
+
+EXECUTORS = ("sim", "lockstep")
+"""How a worker runs one run: ``hil sim`` in process, or a lockstep ``hil up`` on its own port."""

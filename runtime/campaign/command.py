@@ -3,21 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import yaml
-
-from runtime.campaign import spec as spec_mod
-from runtime.campaign.execute import Progress, check_workers, run_all
-from runtime.campaign.results import complete_rows, write_csv, write_report
-from runtime.campaign.run import EXECUTORS, Job, finished_row
+from runtime.campaign import EXECUTORS
 from runtime.executors import EXIT_INTERRUPTED, EXIT_OK, EXIT_RUNTIME
 
+if TYPE_CHECKING:
+    from runtime.campaign.run import Job
+    from runtime.campaign.spec import Campaign
 
-def jobs_of(campaign: spec_mod.Campaign, out: Path, executor: str) -> list[Job]:
+
+def jobs_of(campaign: Campaign, out: Path, executor: str) -> list[Job]:
     """One job per run of ``campaign``, recording under ``out``."""
+    from runtime.campaign.run import Job
+
     return [
         Job(
             id=run.id,
@@ -37,15 +40,23 @@ def jobs_of(campaign: spec_mod.Campaign, out: Path, executor: str) -> list[Job]:
 def run_campaign(
     path: Path,
     out: Path | None = None,
-    workers: int = 2,
+    workers: int | None = None,
     address: str | None = None,
     executor: str = "sim",
     resume: bool = False,
 ) -> int:
     """``hil campaign``: every run recorded and checked; results.csv and report.md in ``out``."""
+    import yaml
+
+    from runtime.campaign import spec as spec_mod
+    from runtime.campaign.execute import Progress, check_workers, ray_available, run_all
+    from runtime.campaign.results import complete_rows, write_csv, write_report
+    from runtime.campaign.run import finished_row
     from runtime.cli import find_config
 
     campaign = spec_mod.load(Path(path), find_config)
+    if workers is None:  # one per core on Ray, else one after another in this process
+        workers = (os.cpu_count() or 1) if ray_available() else 1
     check_workers(workers, address)
     out = Path(out or Path("campaigns") / campaign.name).resolve()
     (out / "runs").mkdir(parents=True, exist_ok=True)
@@ -111,8 +122,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("spec", help="campaign YAML (configs/campaigns/...)")
     p.add_argument("--out", help="results folder (default campaigns/<name>)")
     p.add_argument(
-        "--workers", type=_positive, default=2, help="local Ray workers (default 2; 1 runs "
-        "in process when Ray is not installed)",
+        "--workers", type=_positive, help="local Ray workers (default: one per core; without "
+        "Ray, 1: the runs one after another in this process)",
     )  # fmt: skip
     p.add_argument("--address", help="join this Ray cluster (e.g. ray://head:10001 or auto)")
     p.add_argument("--executor", choices=EXECUTORS, default="sim", help="hil sim (default) or "

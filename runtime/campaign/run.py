@@ -24,8 +24,6 @@ from mcap.reader import make_reader
 
 from runtime import keys
 
-EXECUTORS = ("sim", "lockstep")
-
 PASS, FAIL, ERROR = "pass", "fail", "error"
 """A run's result: every bound held, a bound failed, or the run did not finish (the reason)."""
 
