@@ -9,21 +9,26 @@ checked). It exists for fault injection ("garbage" on the wire); receivers' deco
 a message, count it and keep going. A raw message takes no seq of its own: its attachment
 carries the seq the next real message will have, so the lockstep barrier, which counts the
 messages a reader decoded, never waits for one that no reader can decode.
+
+In one process a message need not cross the wire: ``step_local`` returns each output as the
+checked plain tree a reader would have decoded, and ``deliver`` hands it to the bindings of the
+same process that read it (each its own copy) and encodes it once, only if a sink (the recorder,
+the wire) takes bytes.
 """
 
 from __future__ import annotations
 
 import bisect
 import logging
+import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from runtime import keys
-from runtime.codec import Registry, Reject, stamp_ns
+from runtime.codec import Registry, Reject, encode_plain, private_copy, stamp_ns
 from runtime.node import NS, Node
 
 BURST_S = 1.0
@@ -33,6 +38,29 @@ log = logging.getLogger("hil.binding")
 
 Outgoing = tuple[str, bytes, int]
 """An encoded output: topic, payload bytes, seq."""
+
+Local = tuple[str, "dict | bytes", int]
+"""An output in process: topic, the checked plain message (or bytes the readers must decode:
+a Raw output, or one that fails its schema), seq."""
+
+Sink = Callable[[str, bytes, int, int, int], None]
+"""Takes an encoded message: topic, data, seq, stamp [ns, absolute], origin [ns]."""
+
+
+def percentiles(values: Sequence[float], qs: Sequence[float]) -> list[float]:
+    """Percentiles ``qs`` [%] of ``values`` with linear interpolation (numpy's default); 0.0
+    for no values. Plain Python: a stats window holds a few hundred values at most."""
+    if not values:
+        return [0.0 for _ in qs]
+    ordered = sorted(values)
+    last = len(ordered) - 1
+    out = []
+    for q in qs:
+        pos = last * q / 100.0
+        low = math.floor(pos)
+        high = min(low + 1, last)
+        out.append(ordered[low] + (ordered[high] - ordered[low]) * (pos - low))
+    return out
 
 
 @dataclass(frozen=True)
@@ -142,6 +170,7 @@ class Binding:
         self._next_stats_ns = 0
         self.last_step_ns: int | None = None
         """Run time of the last step [ns]."""
+        self._has_origin = False
 
     @property
     def epoch_ns(self) -> int:
@@ -192,6 +221,19 @@ class Binding:
 
     def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[Outgoing]:
         """Run one step at run time ``t_rel_ns``; return (topic, bytes, seq) to publish."""
+        t_abs, outputs, started = self._run(t_rel_ns)
+        encoded = self._encode(outputs, t_abs)
+        self._account(t_rel_ns, t_abs, lateness_s, started)
+        return encoded
+
+    def step_local(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[Local]:
+        """``step`` for delivery in process: outputs checked but not encoded (see ``deliver``)."""
+        t_abs, outputs, started = self._run(t_rel_ns)
+        local = self._check(outputs, t_abs)
+        self._account(t_rel_ns, t_abs, lateness_s, started)
+        return local
+
+    def _run(self, t_rel_ns: int) -> tuple[int, dict, float]:
         t_abs = self.epoch_ns + t_rel_ns
         with self.lock:
             inputs = {topic: buf.latest_before(t_abs) for topic, buf in self.buffers.items()}
@@ -199,23 +241,29 @@ class Binding:
         started = time.perf_counter()
         outputs = self.node.step(t_rel_ns / 1e9, inputs)
         self.origin = t_abs if self.node.ORIGIN or not origins else max(origins)
-        encoded = self._encode(outputs, t_abs)
+        self._has_origin = bool(origins)
+        return t_abs, outputs, started
+
+    def _account(self, t_rel_ns: int, t_abs: int, lateness_s: float, started: float) -> None:
         duration = time.perf_counter() - started
         self.steps += 1
         self._window_steps += 1
         self.last_step_ns = t_rel_ns
         self._lateness.append(lateness_s)
         self._durations.append(duration)
-        if origins:
+        if self._has_origin:
             self._ages.append((t_abs - self.origin) / NS + lateness_s + duration)
-        return encoded
+
+    def _out_type(self, topic: str) -> str:
+        type_name = self.out_types.get(topic)
+        if type_name is None:
+            raise KeyError(f"{self.node.name}: step returned undeclared output {topic!r}")
+        return type_name
 
     def _encode(self, outputs: dict[str, dict | Raw], t_abs: int) -> list[Outgoing]:
         encoded = []
         for topic, payload in (outputs or {}).items():
-            type_name = self.out_types.get(topic)
-            if type_name is None:
-                raise KeyError(f"{self.node.name}: step returned undeclared output {topic!r}")
+            type_name = self._out_type(topic)
             if isinstance(payload, Raw):
                 encoded.append((topic, bytes(payload.data), self.seq[topic]))
                 continue
@@ -227,6 +275,27 @@ class Binding:
             encoded.append((topic, data, self.seq[topic]))
             self.seq[topic] += 1
         return encoded
+
+    def _check(self, outputs: dict[str, dict | Raw], t_abs: int) -> list[Local]:
+        """Outputs as ``Local``: what fails the fast check takes the encoding path, so a
+        non-finite value is counted here and a schema mismatch is bytes the readers reject."""
+        local: list[Local] = []
+        for topic, payload in (outputs or {}).items():
+            type_name = self._out_type(topic)
+            seq = self.seq[topic]
+            if isinstance(payload, Raw):
+                local.append((topic, bytes(payload.data), seq))
+                continue
+            message = self.registry.checked(type_name, payload, t_abs, seq)
+            if message is None:
+                try:
+                    message = self.registry.encode(type_name, payload, t_abs, seq)
+                except ValueError as error:
+                    self.rejects.add(f"out:{topic}", Reject("nonfinite", str(error)))
+                    continue
+            local.append((topic, message, seq))
+            self.seq[topic] = seq + 1
+        return local
 
     def last_seqs(self) -> dict[str, int]:
         """Seq of the last message published per output topic (-1: none yet)."""
@@ -250,20 +319,27 @@ class Binding:
 
     def stats(self, t_rel_ns: int, window_s: float) -> Outgoing:
         """Encode this node's statistics for the last window and start a new one."""
-        late50, late99 = np.percentile(self._lateness or [0.0], (50, 99))
-        age50, age99 = np.percentile(self._ages or [0.0], (50, 99))
+        topic, message, seq = self.stats_local(t_rel_ns, window_s)
+        data = message if isinstance(message, bytes) else encode_plain(message)
+        return topic, data, seq
+
+    def stats_local(self, t_rel_ns: int, window_s: float) -> Local:
+        """``stats`` for delivery in process (see ``deliver``): checked, not encoded."""
+        late50, late99 = percentiles(self._lateness, (50, 99))
+        age50, age99 = percentiles(self._ages, (50, 99))
+        (step99,) = percentiles(self._durations, (99,))
         payload = {
             "node": self.node.name,
             "clock": self.clock,
             "steps": self.steps,
             "rate_hz": self._window_steps / window_s,
             "period_hz": self.node.rate,
-            "jitter_p50_s": float(late50),
-            "jitter_p99_s": float(late99),
+            "jitter_p50_s": late50,
+            "jitter_p99_s": late99,
             "jitter_max_s": float(max(self._lateness, default=0.0)),
-            "step_p99_s": float(np.percentile(self._durations or [0.0], 99)),
-            "age_p50_s": float(age50),
-            "age_p99_s": float(age99),
+            "step_p99_s": step99,
+            "age_p50_s": age50,
+            "age_p99_s": age99,
             "overruns": self.overruns,
             "rejects": self.rejects.total,
             "reject_detail": self.rejects.detail()[:256],
@@ -274,5 +350,41 @@ class Binding:
         self._window_steps = 0
         seq = self.seq.setdefault(self.stats_topic, 0)
         self.seq[self.stats_topic] = seq + 1
-        data = self.registry.encode("hil.NodeStats", payload, self.epoch_ns + t_rel_ns, seq)
-        return self.stats_topic, data, seq
+        t_abs = self.epoch_ns + t_rel_ns
+        message = self.registry.checked("hil.NodeStats", payload, t_abs, seq)
+        if message is None:
+            message = self.registry.encode("hil.NodeStats", payload, t_abs, seq)
+        return self.stats_topic, message, seq
+
+
+def deliver(
+    topic: str,
+    message: dict | bytes,
+    seq: int,
+    t_abs: int,
+    origin: int,
+    readers: Sequence[Binding] = (),
+    sinks: Sequence[Sink] = (),
+) -> bytes | None:
+    """Hand one output to the ``readers`` of the same process and to the ``sinks``; return the
+    bytes if any were needed.
+
+    ``message`` is what ``step_local``/``stats_local`` returned. A checked message is encoded
+    once, only when there is a sink, and never decoded: the first reader keeps it, each other
+    reader gets its own copy, so no node can change what another sees. Bytes (a Raw output or
+    one that fails its schema) go through each reader's decoder, which counts the reject.
+    """
+    if isinstance(message, bytes):
+        for sink in sinks:
+            sink(topic, message, seq, t_abs, origin)
+        for reader in readers:
+            reader.receive(topic, message, origin)
+        return message
+    data = None
+    if sinks:
+        data = encode_plain(message)
+        for sink in sinks:
+            sink(topic, data, seq, t_abs, origin)
+    for i, reader in enumerate(readers):
+        reader.accept(topic, message if i == 0 else private_copy(message), origin)
+    return data

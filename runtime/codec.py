@@ -4,6 +4,11 @@ Every message is a JSON object whose type is named by its schema file ``schemas/
 The runtime adds ``stamp`` {sec, nsec} and a per-publisher ``seq`` to what a node returns.
 Decoding never raises on bad input: it returns a Reject that says why, so the caller can drop,
 count and log it.
+
+The hot path is msgspec: its JSON parser and a type generated from each schema at load time
+(``schema.fast_type``) check a message in compiled code. Whatever it refuses goes through the
+reference path (``json`` and ``schema.compile_schema``), which decides and names the reason, so
+the rejection rules and their reasons are the reference's, whatever the fast path does.
 """
 
 from __future__ import annotations
@@ -15,7 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from runtime.schema import Check, Invalid, SchemaError, compile_schema
+import msgspec
+
+from runtime.schema import Check, Invalid, SchemaError, compile_schema, fast_type
 
 MAX_PAYLOAD = 256 * 1024
 """Largest payload accepted on the wire [bytes]; larger ones are rejected as ``oversize``."""
@@ -65,6 +72,8 @@ class MessageType:
     schema_text: bytes
     check: Check
     envelope: bool = True
+    fast: Any = None
+    """The msgspec type generated from ``schema`` (None: only the reference check runs)."""
 
 
 def _reject_constant(text: str) -> float:
@@ -80,6 +89,28 @@ def _plain(value: Any) -> Any:
     if tolist is not None:
         return tolist()
     raise TypeError(f"cannot encode {type(value).__name__}")
+
+
+_fast_decode = msgspec.json.Decoder().decode
+_fast_encode = msgspec.json.Encoder().encode
+_FAST_ERRORS = (
+    msgspec.DecodeError,
+    msgspec.ValidationError,
+    TypeError,
+    ValueError,
+    OverflowError,
+    RecursionError,
+)
+
+
+def encode_plain(message: dict) -> bytes:
+    """JSON bytes of a message that ``Registry.checked`` returned (plain and valid)."""
+    return _fast_encode(message)
+
+
+def private_copy(message: dict) -> dict:
+    """A deep copy of a plain message, for a reader that must not share another's view."""
+    return msgspec.to_builtins(message)
 
 
 class Registry:
@@ -109,7 +140,8 @@ class Registry:
         envelope = "stamp" in props and "seq" in props
         if not envelope and not name.startswith(FOREIGN_PREFIXES):
             raise SchemaError(f"schema {name}: every message type needs 'stamp' and 'seq'")
-        kind = MessageType(name, schema, text or json.dumps(schema).encode(), check, envelope)
+        text = text or json.dumps(schema).encode()
+        kind = MessageType(name, schema, text, check, envelope, fast_type(schema, name))
         self.types[name] = kind
         return kind
 
@@ -120,15 +152,36 @@ class Registry:
         except KeyError:
             raise KeyError(f"unknown message type {name!r} (known: {sorted(self.types)})") from None
 
+    def message(self, kind: MessageType, payload: dict, t_ns: int, seq: int) -> dict:
+        """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
+        if not kind.envelope:
+            return payload
+        message = {"stamp": stamp_of(t_ns), "seq": seq}
+        message.update(payload)
+        message["stamp"], message["seq"] = stamp_of(t_ns), seq
+        return message
+
+    def checked(self, type_name: str, payload: dict, t_ns: int, seq: int) -> dict | None:
+        """The message as a private tree of plain values that a reader would decode, when the
+        fast check passes; None when it does not (``encode`` then decides what happens)."""
+        kind = self.types[type_name]
+        if kind.fast is None:
+            return None
+        try:
+            message = msgspec.to_builtins(self.message(kind, payload, t_ns, seq), enc_hook=_plain)
+            msgspec.convert(message, kind.fast)
+        except _FAST_ERRORS:
+            return None
+        return message
+
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
-        NaN/inf raise ValueError."""
-        if self.types[type_name].envelope:
-            message = {"stamp": stamp_of(t_ns), "seq": seq}
-            message.update(payload)
-            message["stamp"], message["seq"] = stamp_of(t_ns), seq
-        else:
-            message = payload
+        NaN/inf raise ValueError. A message that fails its schema is still encoded (the
+        readers' decoders reject and count it)."""
+        message = self.checked(type_name, payload, t_ns, seq)
+        if message is not None:
+            return _fast_encode(message)
+        message = self.message(self.types[type_name], payload, t_ns, seq)
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
@@ -138,6 +191,17 @@ class Registry:
         kind = self.types.get(type_name)
         if kind is None:
             return Reject("unknown-type", type_name)
+        if kind.fast is not None:
+            try:
+                value = _fast_decode(data)
+                msgspec.convert(value, kind.fast)
+                return value
+            except _FAST_ERRORS:
+                pass
+        return self._decode_reference(kind, data)
+
+    def _decode_reference(self, kind: MessageType, data: bytes) -> dict | Reject:
+        """The reference decoder: what it accepts is valid, what it rejects it names."""
         try:
             value = _decoder.decode(data.decode("utf-8"))
         except (UnicodeDecodeError, ValueError, RecursionError) as error:

@@ -5,13 +5,19 @@ Supported: ``type`` (one of object, array, number, integer, string, boolean), ``
 ``minimum``, ``maximum``, ``exclusiveMinimum``, ``exclusiveMaximum``, ``enum``, ``maxLength``,
 ``default``. No ``$ref``, ``anyOf`` or type arrays: those are rejected when a schema loads.
 The same validator checks message payloads and stack configs, so both fail with a path.
+
+``fast_type`` turns the same schema into a msgspec type, so that a message is parsed and checked
+in one pass of compiled code; this module's own check stays the reference and explains rejects.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import msgspec
 
 Check = Callable[[Any, str], None]
 
@@ -227,3 +233,95 @@ def _copy(value: Any) -> Any:
     if isinstance(value, list):
         return [_copy(v) for v in value]
     return value
+
+
+FLOAT_MAX = sys.float_info.max
+"""Bound given to unbounded numbers so that the fast check rejects NaN and inf too."""
+
+
+class _Unsupported(Exception):
+    """A schema the fast check cannot express exactly; its type keeps the reference check."""
+
+
+def fast_type(schema: dict, name: str = "Message") -> Any | None:
+    """A msgspec type accepting exactly what ``compile_schema(schema)`` accepts, or None when
+    the schema uses a combination it cannot express (then only the reference check runs)."""
+    try:
+        return _fast(schema, name)
+    except (_Unsupported, TypeError, ValueError):
+        return None
+
+
+def _bound(value: Any, integer: bool) -> int | float:
+    if value is True or value is False or not isinstance(value, int | float):
+        raise _Unsupported
+    if integer and not isinstance(value, int):
+        if not float(value).is_integer():
+            raise _Unsupported
+        return int(value)
+    return value
+
+
+def _fast(schema: dict, name: str) -> Any:
+    kind = schema["type"]
+    if "enum" in schema:
+        values = tuple(schema["enum"])
+        plain = {"string": str, "integer": int}.get(kind)
+        others = set(schema) & {"maxLength", "minimum", "maximum"}
+        if plain is None or others or not values or any(type(v) is not plain for v in values):
+            raise _Unsupported
+        return Literal[values]
+    if kind == "object":
+        return _fast_object(schema, name)
+    if kind == "array":
+        item = _fast(schema["items"], f"{name}_item") if "items" in schema else Any
+        low, high = schema.get("minItems", 0), schema.get("maxItems")
+        bounds = {"min_length": _bound(low, True)} if low else {}
+        if high is not None:
+            bounds["max_length"] = _bound(high, True)
+        return Annotated[list[item], msgspec.Meta(**bounds)] if bounds else list[item]
+    if kind in ("number", "integer"):
+        integer = kind == "integer"
+        bounds = {
+            meta: _bound(schema[key], integer)
+            for key, meta in (
+                ("minimum", "ge"),
+                ("maximum", "le"),
+                ("exclusiveMinimum", "gt"),
+                ("exclusiveMaximum", "lt"),
+            )
+            if key in schema
+        }
+        if integer:
+            return Annotated[int, msgspec.Meta(**bounds)] if bounds else int
+        if {"ge", "gt"} <= bounds.keys() or {"le", "lt"} <= bounds.keys():
+            raise _Unsupported
+        if "ge" not in bounds and "gt" not in bounds:
+            bounds["ge"] = -FLOAT_MAX
+        if "le" not in bounds and "lt" not in bounds:
+            bounds["le"] = FLOAT_MAX
+        return Annotated[float, msgspec.Meta(**bounds)]
+    if kind == "string":
+        if "maxLength" in schema:
+            return Annotated[str, msgspec.Meta(max_length=_bound(schema["maxLength"], True))]
+        return str
+    return bool
+
+
+def _fast_object(schema: dict, name: str) -> Any:
+    properties = schema.get("properties", {})
+    required = set(schema.get("required", ()))
+    fields: list[tuple] = []
+    rename: dict[str, str] = {}
+    for i, key in enumerate([*properties, *sorted(required - set(properties))]):
+        attr = f"f{i}"
+        rename[attr] = key
+        sub = _fast(properties[key], f"{name}_{i}") if key in properties else Any
+        fields.append((attr, sub) if key in required else (attr, sub, msgspec.UNSET))
+    return msgspec.defstruct(
+        name.replace(".", "_"),
+        fields,
+        rename=rename,
+        kw_only=True,
+        forbid_unknown_fields=schema.get("additionalProperties", True) is False,
+    )

@@ -2,7 +2,8 @@
 
 Ticks advance on the stack's base period; at each tick every due node steps, in config order,
 and what it publishes is delivered at once (readers only see messages stamped before their t,
-so the order of nodes within a tick cannot change the result).
+so the order of nodes within a tick cannot change the result). Delivery is
+``binding.deliver``: no reader decodes, and a message is encoded only for the recorder.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from runtime.binding import Binding
+from runtime.binding import Binding, Sink, deliver
 from runtime.codec import Registry
 from runtime.config import Stack
 from runtime.executors import EXIT_MISSION_FAILED, EXIT_OK, RunResult
@@ -37,34 +38,36 @@ def run(
         for topic in binding.buffers:
             readers.setdefault(topic, []).append(binding)
     types = {topic: port.type for topic, port in stack.topics().items()}
+    sinks: list[Sink] = []
+    if recorder is not None:
+        write = recorder.write
+
+        def record(topic: str, data: bytes, seq: int, t_abs: int, origin: int) -> None:
+            write(topic, types.get(topic, "hil.NodeStats"), data, t_abs, t_abs, seq)
+
+        sinks.append(record)
     base = stack.base_period_ns()
     stats_period = round(stack.config["clock"]["stats_period"] * NS)
+    stats_window = stats_period / NS
     end_ns = round(duration * NS) if duration else None
     messages = 0
     t_ns = 0
     stop: tuple[bool, str] | None = None
     next_progress = 0
+    nobody: list[Binding] = []
     try:
         while end_ns is None or t_ns < end_ns:
+            t_abs = epoch_ns + t_ns
             for binding in bindings:
-                if not binding.is_due(t_ns):
+                if t_ns % binding.period_ns:
                     continue
-                out = binding.step(t_ns)
+                out = binding.step_local(t_ns)
                 if binding.stats_due(t_ns, stats_period):
-                    out.append(binding.stats(t_ns, stats_period / NS))
-                for topic, data, seq in out:
-                    messages += 1
-                    targets = readers.get(topic)
-                    if targets:
-                        message = targets[0].receive(topic, data, binding.origin)
-                        for reader in targets[1:]:
-                            if message is not None:
-                                reader.accept(topic, message, binding.origin)
-                    if recorder is not None:
-                        t_abs = epoch_ns + t_ns
-                        recorder.write(
-                            topic, types.get(topic, "hil.NodeStats"), data, t_abs, t_abs, seq
-                        )
+                    out.append(binding.stats_local(t_ns, stats_window))
+                origin = binding.origin
+                for topic, message, seq in out:
+                    deliver(topic, message, seq, t_abs, origin, readers.get(topic, nobody), sinks)
+                messages += len(out)
                 if binding.node.stop_request and stop is None:
                     stop = binding.node.stop_request
                     log.info(
