@@ -2,7 +2,7 @@
 against bare zenoh-python with the same payload size, measured side by side in one run.
 
     python bench/transport.py [--rounds 3] [--pings 3000] [--messages 100000]
-                              [--topology router|peer] [--json]
+                              [--topology router|peer] [--profile DIR] [--json]
 
 Runtime path, per hop: ``Registry.encode`` of a demo.Signal, ``reliable_publisher`` (BLOCK,
 reliable, application/json) ``put`` with the ``stamp:seq:origin`` attachment, the subscriber
@@ -18,13 +18,22 @@ Topology ``peer``: no router; one child listens, the other connects to it (one T
 Latency is half the round trip of a ping-pong (pinger -> ponger -> pinger), timed from before
 the pinger encodes to the end of the pinger's decode (in its callback). Throughput is counted
 at the subscriber, from its first to its last message, with no message lost (BLOCK).
+
+Codec: the per-message cost of decode-and-validate (``Registry.decode``) beside ``json.loads``
+alone and beside the alternatives that keep the same rules (the reference ``json`` + compiled
+check, orjson + the same check when orjson is installed, msgspec decoding into the generated
+Struct), for a small (demo.Signal) and a large (auv.NavState, hil.NodeStats) message; and the
+encoder beside ``json.dumps``. With ``--profile DIR`` the codec loop also runs under cProfile.
 """
 
 from __future__ import annotations
 
+import cProfile
+import json
 import multiprocessing as mp
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from _common import bare_config, emit, free_port, load_text, median, parser, pct, say, table
@@ -390,14 +399,133 @@ def render(result: dict[str, Any]) -> str:
     return f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}"
 
 
+def _samples(registry) -> dict[str, tuple[str, dict]]:  # type: ignore[no-untyped-def]
+    """One real payload per message type measured: (type, payload)."""
+    nav = {"x": 12.5, "y": -3.25, "psi": 0.7853981633974483, "u_r": 0.5, "v_r": -0.01, "r": 0.002}
+    stats = {
+        "node": "navigation",
+        "clock": "lockstep",
+        "steps": 5000,
+        "rate_hz": 50.0,
+        "period_hz": 50.0,
+        "jitter_p50_s": 1.2e-5,
+        "jitter_p99_s": 8.1e-5,
+        "jitter_max_s": 2.2e-4,
+        "step_p99_s": 3.3e-5,
+        "age_p50_s": 0.02,
+        "age_p99_s": 0.04,
+        "overruns": 0,
+        "rejects": 1,
+        "reject_detail": [{"topic": "sensors/position", "reason": "range", "count": 1}],
+    }
+    return {
+        "demo.Signal": ("demo.Signal", {"value": 0.5}),
+        "auv.NavState": ("auv.NavState", nav),
+        "hil.NodeStats": ("hil.NodeStats", stats),
+    }
+
+
+def _per_call_us(fn, arg, n: int) -> float:  # type: ignore[no-untyped-def]
+    """Best of 5 runs of ``n`` calls [us per call]."""
+    best = float("inf")
+    for _ in range(5):
+        started = time.perf_counter()
+        for _ in range(n):
+            fn(arg)
+        best = min(best, (time.perf_counter() - started) / n)
+    return 1e6 * best
+
+
+def codec_costs(n: int = 20_000, profile: Path | None = None) -> list[dict[str, Any]]:
+    """Per-message decode and encode costs [us] of the runtime's codec and its alternatives."""
+    import msgspec
+
+    from runtime.codec import Registry, Reject
+
+    try:
+        import orjson
+    except ImportError:
+        orjson = None
+    registry = Registry()
+    rows = []
+    profiler = cProfile.Profile() if profile is not None else None
+    for label, (type_name, payload) in _samples(registry).items():
+        kind = registry.types[type_name]
+        data = registry.encode(type_name, payload, time.time_ns(), 7)
+        assert not isinstance(registry.decode(type_name, data), Reject)
+        message = json.loads(data)
+        check = kind.check
+
+        def reference(d: bytes, check=check) -> dict:
+            value = json.loads(d)
+            check(value, "")
+            return value
+
+        def with_orjson(d: bytes, check=check) -> dict:
+            value = orjson.loads(d)
+            check(value, "")
+            return value
+
+        struct = msgspec.json.Decoder(kind.fast).decode
+        decode = registry.decode
+
+        def runtime_decode(d: bytes, decode=decode, type_name=type_name) -> Any:
+            return decode(type_name, d)
+
+        def runtime_encode(body: dict, encode=registry.encode, type_name=type_name) -> bytes:
+            return encode(type_name, body, 1, 7)
+
+        def json_dumps(m: dict) -> bytes:
+            return json.dumps(m, separators=(",", ":"), allow_nan=False).encode()
+
+        if profiler is not None:
+            profiler.enable()
+        row = {
+            "type": label,
+            "bytes": len(data),
+            "json_loads": _per_call_us(json.loads, data, n),
+            "runtime": _per_call_us(runtime_decode, data, n),
+            "reference": _per_call_us(reference, data, n),
+            "orjson_check": _per_call_us(with_orjson, data, n) if orjson else float("nan"),
+            "msgspec_struct": _per_call_us(struct, data, n),
+            "json_dumps": _per_call_us(json_dumps, message, n),
+            "runtime_encode": _per_call_us(runtime_encode, payload, n),
+        }
+        if profiler is not None:
+            profiler.disable()
+        rows.append(row)
+    if profiler is not None and profile is not None:
+        profile.mkdir(parents=True, exist_ok=True)
+        profiler.dump_stats(str(profile / "codec.prof"))
+    return rows
+
+
+def render_codec(rows: list[dict[str, Any]]) -> str:
+    cols = [
+        ("type", "message"),
+        ("bytes", "bytes"),
+        ("json_loads", "json.loads alone [us]"),
+        ("runtime", "Registry.decode: decode+validate [us]"),
+        ("reference", "json + compiled check (before) [us]"),
+        ("orjson_check", "orjson + compiled check [us]"),
+        ("msgspec_struct", "msgspec into Struct [us]"),
+        ("json_dumps", "json.dumps [us]"),
+        ("runtime_encode", "Registry.encode [us]"),
+    ]
+    return "per-message codec cost (best of 5):\n" + table(rows, cols)
+
+
 def main() -> int:
     p = parser(__doc__)
     p.add_argument("--rounds", type=int, default=3, help="alternating bare/runtime rounds")
     p.add_argument("--pings", type=int, default=3000, help="pings per round and path")
     p.add_argument("--messages", type=int, default=100_000, help="messages per throughput run")
     p.add_argument("--topology", choices=("router", "peer"), default="router")
+    p.add_argument("--profile", type=Path, help="write the codec loop's cProfile file here")
     args = p.parse_args()
-    emit(args, measure(args.rounds, args.pings, args.messages, args.topology), render)
+    result = measure(args.rounds, args.pings, args.messages, args.topology)
+    result["codec"] = codec_costs(profile=args.profile)
+    emit(args, result, lambda r: render(r) + "\n\n" + render_codec(r["codec"]))
     return 0
 
 

@@ -158,6 +158,8 @@ class Binding:
         self.seq = {topic: 0 for topic in node.outputs}
         self.rejects = RejectCounter(node.name)
         self.lock = threading.Condition()
+        self._waiting = 0
+        """Threads blocked in ``wait_for``: ``accept`` wakes them only when there are some."""
         self.steps = 0
         self.overruns = 0
         self.stats_topic = keys.stats(node.name)
@@ -202,7 +204,8 @@ class Binding:
         """Buffer an input message that is already decoded and valid (read-only for the node)."""
         with self.lock:
             self.buffers[topic].push(message, origin)
-            self.lock.notify_all()
+            if self._waiting:
+                self.lock.notify_all()
 
     def wait_for(self, expect: dict[str, int], timeout: float) -> list[str]:
         """Block until each input topic has seen seq >= expect[topic]; return the late ones."""
@@ -217,7 +220,11 @@ class Binding:
                 remaining = deadline - time.monotonic()
                 if not late or remaining <= 0:
                     return late
-                self.lock.wait(remaining)
+                self._waiting += 1
+                try:
+                    self.lock.wait(remaining)
+                finally:
+                    self._waiting -= 1
 
     def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[Outgoing]:
         """Run one step at run time ``t_rel_ns``; return (topic, bytes, seq) to publish."""

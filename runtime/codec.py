@@ -156,9 +156,10 @@ class Registry:
         """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
         if not kind.envelope:
             return payload
-        message = {"stamp": stamp_of(t_ns), "seq": seq}
-        message.update(payload)
-        message["stamp"], message["seq"] = stamp_of(t_ns), seq
+        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        message = {"stamp": stamp, "seq": seq, **payload}
+        if "stamp" in payload or "seq" in payload:
+            message["stamp"], message["seq"] = stamp, seq
         return message
 
     def checked(self, type_name: str, payload: dict, t_ns: int, seq: int) -> dict | None:
@@ -217,6 +218,8 @@ class Registry:
         return value
 
 
+_ATTACHMENT = re.compile(rb"(\d+):(\d+):(\d+)").fullmatch
+
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
 
 
@@ -229,11 +232,11 @@ def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
     """(stamp [ns], seq, origin [ns]) from an attachment, or None when absent or malformed."""
     if not data:
         return None
-    parts = data.split(b":")
-    if len(parts) != 3 or not all(p.isdigit() for p in parts):
+    match = _ATTACHMENT(data)
+    if match is None:
         return None
-    stamp, seq, origin = (int(p) for p in parts)
-    return stamp, seq, origin
+    stamp, seq, origin = match.groups()
+    return int(stamp), int(seq), int(origin)
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:
