@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from runtime import keys
-from runtime.codec import Registry, Reject, encode_plain, private_copy, stamp_ns
+from runtime.codec import Registry, Reject, encode_plain, private_copy
 from runtime.node import NS, Node
 
 BURST_S = 1.0
@@ -121,14 +121,17 @@ class InputBuffer:
         """Origin of the message the last ``latest_before`` returned."""
 
     def push(self, message: dict, origin: int | None = None) -> None:
-        stamp = stamp_ns(message)
+        stamp = message["stamp"]
+        stamp = stamp["sec"] * NS + stamp["nsec"]
         entry = (stamp, message, stamp if origin is None else origin)
         queue = self._queue
         if not queue or stamp >= queue[-1][0]:
             queue.append(entry)
         else:  # out of stamp order (e.g. a foreign, future-stamped message): keep it sorted
             queue.insert(bisect.bisect_right([e[0] for e in queue], stamp), entry)
-        self.last_seq = max(self.last_seq, message["seq"])
+        seq = message["seq"]
+        if seq > self.last_seq:
+            self.last_seq = seq
 
     def latest_before(self, t_ns: int) -> dict | None:
         """Latest message with stamp < t_ns; older ones are discarded, newer ones kept."""
@@ -157,7 +160,8 @@ class Binding:
         self.out_types = {topic: port.type for topic, port in node.outputs.items()}
         self.seq = {topic: 0 for topic in node.outputs}
         self.rejects = RejectCounter(node.name)
-        self.lock = threading.Condition()
+        self._mutex = threading.RLock()
+        self.lock = threading.Condition(self._mutex)
         self._waiting = 0
         """Threads blocked in ``wait_for``: ``accept`` wakes them only when there are some."""
         self.steps = 0
@@ -202,7 +206,7 @@ class Binding:
 
     def accept(self, topic: str, message: dict, origin: int | None = None) -> None:
         """Buffer an input message that is already decoded and valid (read-only for the node)."""
-        with self.lock:
+        with self._mutex:
             self.buffers[topic].push(message, origin)
             if self._waiting:
                 self.lock.notify_all()

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -74,6 +74,8 @@ class MessageType:
     envelope: bool = True
     fast: Any = None
     """The msgspec type generated from ``schema`` (None: only the reference check runs)."""
+    fast_check: Callable[[bytes], Any] | None = None
+    """Parses JSON bytes into ``fast`` (raising on the first mismatch): the one-pass check."""
 
 
 def _reject_constant(text: str) -> float:
@@ -92,7 +94,7 @@ def _plain(value: Any) -> Any:
 
 
 _fast_decode = msgspec.json.Decoder().decode
-_fast_encode = msgspec.json.Encoder().encode
+_fast_encode = msgspec.json.Encoder(enc_hook=_plain).encode
 _FAST_ERRORS = (
     msgspec.DecodeError,
     msgspec.ValidationError,
@@ -141,7 +143,9 @@ class Registry:
         if not envelope and not name.startswith(FOREIGN_PREFIXES):
             raise SchemaError(f"schema {name}: every message type needs 'stamp' and 'seq'")
         text = text or json.dumps(schema).encode()
-        kind = MessageType(name, schema, text, check, envelope, fast_type(schema, name))
+        fast = fast_type(schema, name)
+        fast_check = msgspec.json.Decoder(fast).decode if fast is not None else None
+        kind = MessageType(name, schema, text, check, envelope, fast, fast_check)
         self.types[name] = kind
         return kind
 
@@ -179,10 +183,15 @@ class Registry:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
         NaN/inf raise ValueError. A message that fails its schema is still encoded (the
         readers' decoders reject and count it)."""
-        message = self.checked(type_name, payload, t_ns, seq)
-        if message is not None:
-            return _fast_encode(message)
-        message = self.message(self.types[type_name], payload, t_ns, seq)
+        kind = self.types[type_name]
+        message = self.message(kind, payload, t_ns, seq)
+        if kind.fast_check is not None:
+            try:
+                data = _fast_encode(message)
+                kind.fast_check(data)
+                return data
+            except _FAST_ERRORS:
+                pass
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
@@ -192,11 +201,10 @@ class Registry:
         kind = self.types.get(type_name)
         if kind is None:
             return Reject("unknown-type", type_name)
-        if kind.fast is not None:
+        if kind.fast_check is not None:
             try:
-                value = _fast_decode(data)
-                msgspec.convert(value, kind.fast)
-                return value
+                kind.fast_check(data)
+                return _fast_decode(data)
             except _FAST_ERRORS:
                 pass
         return self._decode_reference(kind, data)
