@@ -201,7 +201,10 @@ class Binding:
             with self.lock:
                 self.rejects.add(topic, message)
             return None
-        self.accept(topic, message, origin)
+        with self._mutex:
+            self.buffers[topic].push(message, origin)
+            if self._waiting:
+                self.lock.notify_all()
         return message
 
     def accept(self, topic: str, message: dict, origin: int | None = None) -> None:

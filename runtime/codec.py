@@ -226,8 +226,6 @@ class Registry:
         return value
 
 
-_ATTACHMENT = re.compile(rb"(\d+):(\d+):(\d+)").fullmatch
-
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
 
 
@@ -240,11 +238,13 @@ def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
     """(stamp [ns], seq, origin [ns]) from an attachment, or None when absent or malformed."""
     if not data:
         return None
-    match = _ATTACHMENT(data)
-    if match is None:
+    parts = data.split(b":")
+    if len(parts) != 3:
         return None
-    stamp, seq, origin = match.groups()
-    return int(stamp), int(seq), int(origin)
+    stamp, seq, origin = parts
+    if stamp.isdigit() and seq.isdigit() and origin.isdigit():
+        return int(stamp), int(seq), int(origin)
+    return None
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:
