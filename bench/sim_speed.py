@@ -1,8 +1,9 @@
 """Speed of simulation: the way-point mission with current (configs/waypoints_current.yaml)
-under ``hil sim --no-record``, under ``hil up --clock lockstep --no-record`` (one process per
-node) and in bench/plain_loop.py ``run()`` (same model and laws, no runtime: the floor).
+under ``hil sim`` (recording to MCAP, and ``--no-record``), under ``hil up --clock lockstep
+--no-record`` (one process per node) and in bench/plain_loop.py ``run()`` (same model and laws,
+no runtime: the floor).
 
-    python bench/sim_speed.py [--duration 200] [--repeat 3] [--json]
+    python bench/sim_speed.py [--duration 200] [--repeat 3] [--no-lockstep] [--json]
 
 Each round runs the three side by side; figures are medians over rounds. ``loop`` times only
 the stepping (``inprocess.run`` / the orchestrator's ``_lockstep``); ``cmd`` is the wall time of
@@ -15,6 +16,7 @@ import cProfile
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -46,22 +48,38 @@ def plain(duration: float) -> float:
     return time.perf_counter() - started
 
 
-def sim_loop(duration: float, profile: Path | None = None) -> float:
-    """Wall time [s] of ``inprocess.run`` (what ``hil sim --no-record`` steps) in this process."""
+def sim_loop(duration: float, profile: Path | None = None, record: bool = False) -> float:
+    """Wall time [s] of ``inprocess.run`` (what ``hil sim`` steps) in this process; with
+    ``record``, recording to an MCAP file as ``hil sim`` does (the file's close included)."""
     from runtime import cli
     from runtime import config as config_mod
+    from runtime.codec import Registry
     from runtime.executors import inprocess
+    from runtime.mcap_log import McapLog
 
     stack = config_mod.load(cli.find_config(CONFIG))
-    profiler = cProfile.Profile() if profile is not None else None
-    started = time.perf_counter()
-    if profiler is not None:
-        profiler.enable()
-    result = inprocess.run(stack, duration)
-    wall = time.perf_counter() - started
-    if profiler is not None:
-        profiler.disable()
-        profiler.dump_stats(str(profile / "hil_sim.prof"))
+    with tempfile.TemporaryDirectory() as folder:
+        recorder = None
+        if record:
+            recorder = McapLog(
+                Path(folder) / "run.mcap",
+                Registry(stack.schema_dirs()),
+                stack.vehicle,
+                stack.config["record"]["chunk_size"],
+                stack.config["record"]["flush_period"],
+            )
+        profiler = cProfile.Profile() if profile is not None else None
+        started = time.perf_counter()
+        if profiler is not None:
+            profiler.enable()
+        result = inprocess.run(stack, duration, recorder)
+        if recorder is not None:
+            recorder.finish()
+        wall = time.perf_counter() - started
+        if profiler is not None:
+            profiler.disable()
+            name = "hil_sim_record.prof" if record else "hil_sim.prof"
+            profiler.dump_stats(str(profile / name))
     if abs(result.t_end - duration) > 1e-6:
         raise RuntimeError(f"hil sim stopped early: {result.reason}")
     return wall
@@ -97,14 +115,19 @@ def up(duration: float, profile: Path | None = None) -> dict[str, Any]:
     return run
 
 
-def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[str, Any]:
-    """``repeat`` rounds of the three executors; medians and ratios. With ``profile``, one more
-    round under cProfile (not timed) writes hil_sim.prof, <node>.prof, orchestrator.prof."""
+def measure(
+    duration: float, repeat: int, profile: Path | None = None, lockstep: bool = True
+) -> dict[str, Any]:
+    """``repeat`` rounds of the executors; medians and ratios. With ``profile``, one more round
+    under cProfile (not timed) writes hil_sim.prof, hil_sim_record.prof, <node>.prof,
+    orchestrator.prof."""
     if profile is not None:
         profile.mkdir(parents=True, exist_ok=True)
         say(f"profiling into {profile}")
         sim_loop(duration, profile)
-        up(duration, profile)
+        sim_loop(duration, profile, record=True)
+        if lockstep:
+            up(duration, profile)
     rounds = []
     cpu_rounds = []
     for i in range(repeat):
@@ -112,24 +135,29 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
         say(f"round {i + 1}/{repeat} (load {load})")
         row: dict[str, Any] = {"load": load}
         row["plain_s"] = plain(duration)
+        row["sim_record_s"] = sim_loop(duration, record=True)
         row["sim_loop_s"] = sim_loop(duration)
         row["sim_cmd_s"] = sim_cmd(duration)
-        run = up(duration)
-        row["up_loop_s"] = run["loop_wall_s"]
-        row["up_total_s"] = run["total_wall_s"]
-        row["processes"] = run["processes"]
-        cpu_rounds.append(run["cpu"])
+        if lockstep:
+            run = up(duration)
+            row["up_loop_s"] = run["loop_wall_s"]
+            row["up_total_s"] = run["total_wall_s"]
+            row["processes"] = run["processes"]
+            cpu_rounds.append(run["cpu"])
         say("  " + ", ".join(f"{k} {v:.2f}" for k, v in row.items() if isinstance(v, float)))
         rounds.append(row)
     med = {k: median(r[k] for r in rounds) for k in rounds[0] if isinstance(rounds[0][k], float)}
     rows = []
     for name, key, what in (
         ("plain loop (floor)", "plain_s", "bench/plain_loop.py run()"),
+        ("hil sim recording, loop", "sim_record_s", "inprocess.run + McapLog"),
         ("hil sim, loop", "sim_loop_s", "inprocess.run"),
         ("hil sim, command", "sim_cmd_s", "hil sim --no-record"),
         ("hil up lockstep, loop", "up_loop_s", "orchestrator _lockstep"),
         ("hil up lockstep, command", "up_total_s", "spawn + ready + loop + shutdown"),
     ):
+        if key not in med:
+            continue
         wall = med[key]
         rows.append(
             {
@@ -138,10 +166,11 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
                 "wall_s": wall,
                 "rtf": duration / wall,
                 "x_plain": wall / med["plain_s"],
+                "speed_vs_plain": med["plain_s"] / wall,
                 "x_sim": wall / med["sim_loop_s"],
             }
         )
-    names = list(cpu_rounds[0])
+    names = list(cpu_rounds[0]) if cpu_rounds else []
     cpu = [
         {
             "process": name,
@@ -164,12 +193,13 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
         "lockstep_cpu": cpu,
         "duration_s": duration,
         "repeat": repeat,
-        "processes_up": rounds[0]["processes"],
+        "processes_up": rounds[0].get("processes", 0),
         "rounds": rounds,
         "rows": rows,
         "targets": {
             "hil_sim_rtf>=500": duration / med["sim_loop_s"] >= 500,
-            "lockstep_rtf>=50": duration / med["up_loop_s"] >= 50,
+            "hil_sim_recording>=0.5x_plain": med["plain_s"] / med["sim_record_s"] >= 0.5,
+            **({"lockstep_rtf>=50": duration / med["up_loop_s"] >= 50} if lockstep else {}),
         },
     }
 
@@ -185,6 +215,7 @@ def render(result: dict[str, Any]) -> str:
         ("wall_s", "wall [s]"),
         ("rtf", "real-time factor"),
         ("x_plain", "x plain loop"),
+        ("speed_vs_plain", "speed / plain loop's"),
         ("x_sim", "x hil sim loop"),
     ]
     targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
@@ -193,10 +224,8 @@ def render(result: dict[str, Any]) -> str:
         ("cpu_share", "CPU (cores) during the loop"),
         ("cpu_ms_per_tick", "CPU ms per 20 ms tick"),
     ]
-    return (
-        f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}\n\n"
-        f"{table(result['lockstep_cpu'], cpu_cols, 3)}"
-    )
+    cpu = table(result["lockstep_cpu"], cpu_cols, 3) if len(result["lockstep_cpu"]) > 1 else ""
+    return f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}\n\n{cpu}"
 
 
 def main() -> int:
@@ -204,8 +233,9 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=200.0, help="sim time per run [s]")
     p.add_argument("--repeat", type=int, default=3, help="rounds (default 3)")
     p.add_argument("--profile", type=Path, help="also write cProfile files into this folder")
+    p.add_argument("--no-lockstep", action="store_true", help="only the plain loop and hil sim")
     args = p.parse_args()
-    result = measure(args.duration, args.repeat, args.profile)
+    result = measure(args.duration, args.repeat, args.profile, not args.no_lockstep)
     emit(args, result, render)
     return 0
 
