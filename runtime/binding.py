@@ -249,7 +249,7 @@ class Binding:
 
     def _run(self, t_rel_ns: int) -> tuple[int, dict, float]:
         t_abs = self.epoch_ns + t_rel_ns
-        with self.lock:
+        with self._mutex:
             inputs = {topic: buf.latest_before(t_abs) for topic, buf in self.buffers.items()}
             origins = [buf.origin for buf in self.buffers.values() if buf.origin is not None]
         started = time.perf_counter()
