@@ -466,7 +466,8 @@ def codec_costs(n: int = 20_000, profile: Path | None = None) -> list[dict[str, 
             check(value, "")
             return value
 
-        struct = msgspec.json.Decoder(kind.fast).decode
+        fast = getattr(kind, "fast", None)
+        struct = msgspec.json.Decoder(fast).decode if fast is not None else None
         decode = registry.decode
 
         def runtime_decode(d: bytes, decode=decode, type_name=type_name) -> Any:
@@ -487,7 +488,7 @@ def codec_costs(n: int = 20_000, profile: Path | None = None) -> list[dict[str, 
             "runtime": _per_call_us(runtime_decode, data, n),
             "reference": _per_call_us(reference, data, n),
             "orjson_check": _per_call_us(with_orjson, data, n) if orjson else float("nan"),
-            "msgspec_struct": _per_call_us(struct, data, n),
+            "msgspec_struct": _per_call_us(struct, data, n) if struct else float("nan"),
             "json_dumps": _per_call_us(json_dumps, message, n),
             "runtime_encode": _per_call_us(runtime_encode, payload, n),
         }
