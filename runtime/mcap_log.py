@@ -8,15 +8,64 @@ chunk, with its message index, is already on disk and readable.
 from __future__ import annotations
 
 import json
+import struct
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from runtime.codec import Registry
 
 PROFILE = ""
+
+_MESSAGE = struct.Struct("<BQHIQQ")
+"""A Message record's head: opcode 0x05, record length, channel, sequence, log and publish time."""
+
+AddMessage = Callable[[int, int, bytes, int, int], None]
+
+
+def fast_add_message(writer: Writer) -> AddMessage:
+    """``writer.add_message`` on its chunked path in one ``struct`` call per message instead of
+    a record object and five: the same bytes (a test compares the files). Falls back to the
+    public method when this mcap version keeps its state elsewhere."""
+    try:
+        stats = writer._Writer__statistics  # type: ignore[attr-defined]
+        chunk = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+        chunk_size = writer._Writer__chunk_size  # type: ignore[attr-defined]
+        finalize = writer._Writer__finalize_chunk  # type: ignore[attr-defined]
+        counts = stats.channel_message_counts
+        indices = chunk.message_indices
+        chunk.record_writer._buffer.tell()
+    except AttributeError:
+        return writer.add_message
+    pack = _MESSAGE.pack
+
+    def add(channel: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        if stats.message_count == 0 or log_time < stats.message_start_time:
+            stats.message_start_time = log_time
+        if log_time > stats.message_end_time:
+            stats.message_end_time = log_time
+        counts[channel] += 1
+        stats.message_count += 1
+        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
+            chunk.message_start_time = log_time
+        if log_time > chunk.message_end_time:
+            chunk.message_end_time = log_time
+        index = indices.get(channel)
+        if not index:
+            index = indices[channel] = MessageIndex(channel_id=channel, records=[])
+        buffer = chunk.record_writer._buffer
+        index.records.append((log_time, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(pack(0x05, 22 + len(data), channel, sequence, log_time, publish_time))
+        buffer.write(data)
+        if buffer.tell() > chunk_size:
+            finalize()
+
+    return add
 
 
 class McapLog:
@@ -37,6 +86,7 @@ class McapLog:
         self._file = open(self.path, "wb")  # noqa: SIM115  (closed in finish)
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="auv-hil")
+        self._add_message = fast_add_message(self._writer)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.flush_period = flush_period
@@ -77,14 +127,10 @@ class McapLog:
         seq: int,
     ) -> None:
         """Append one message; track seq gaps per publisher (one publisher per topic)."""
-        channel = self._channel(topic, type_name)
-        self._writer.add_message(
-            channel,
-            log_time=log_time,
-            data=data,
-            publish_time=publish_time,
-            sequence=seq & 0xFFFFFFFF,
-        )
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, type_name)
+        self._add_message(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
         self.count += 1
         last = self._last_seq.get(topic)
         if last is None:
