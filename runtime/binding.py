@@ -162,8 +162,8 @@ class Binding:
         self.rejects = RejectCounter(node.name)
         self._mutex = threading.RLock()
         self.lock = threading.Condition(self._mutex)
-        self._waiting = 0
-        """Threads blocked in ``wait_for``: ``accept`` wakes them only when there are some."""
+        self._waiters = self.lock._waiters  # type: ignore[attr-defined]
+        """The threads waiting on ``lock``: a new message wakes them only when there are some."""
         self.steps = 0
         self.overruns = 0
         self.stats_topic = keys.stats(node.name)
@@ -203,7 +203,7 @@ class Binding:
             return None
         with self._mutex:
             self.buffers[topic].push(message, origin)
-            if self._waiting:
+            if self._waiters:
                 self.lock.notify_all()
         return message
 
@@ -211,7 +211,7 @@ class Binding:
         """Buffer an input message that is already decoded and valid (read-only for the node)."""
         with self._mutex:
             self.buffers[topic].push(message, origin)
-            if self._waiting:
+            if self._waiters:
                 self.lock.notify_all()
 
     def wait_for(self, expect: dict[str, int], timeout: float) -> list[str]:
@@ -227,11 +227,7 @@ class Binding:
                 remaining = deadline - time.monotonic()
                 if not late or remaining <= 0:
                     return late
-                self._waiting += 1
-                try:
-                    self.lock.wait(remaining)
-                finally:
-                    self._waiting -= 1
+                self.lock.wait(remaining)
 
     def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[Outgoing]:
         """Run one step at run time ``t_rel_ns``; return (topic, bytes, seq) to publish."""
