@@ -17,6 +17,7 @@ import json
 import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -72,10 +73,17 @@ class MessageType:
     schema_text: bytes
     check: Check
     envelope: bool = True
-    fast: Any = None
-    """The msgspec type generated from ``schema`` (None: only the reference check runs)."""
-    fast_check: Callable[[bytes], Any] | None = None
-    """Parses JSON bytes into ``fast`` (raising on the first mismatch): the one-pass check."""
+
+    @cached_property
+    def fast(self) -> Any:
+        """The msgspec type generated from ``schema`` (None: only the reference check runs);
+        built on first use, so a process pays only for the types it handles."""
+        return fast_type(self.schema, self.name)
+
+    @cached_property
+    def fast_check(self) -> Callable[[bytes], Any] | None:
+        """Parses JSON bytes into ``fast`` (raising on the first mismatch): the one-pass check."""
+        return msgspec.json.Decoder(self.fast).decode if self.fast is not None else None
 
 
 def _reject_constant(text: str) -> float:
@@ -143,9 +151,7 @@ class Registry:
         if not envelope and not name.startswith(FOREIGN_PREFIXES):
             raise SchemaError(f"schema {name}: every message type needs 'stamp' and 'seq'")
         text = text or json.dumps(schema).encode()
-        fast = fast_type(schema, name)
-        fast_check = msgspec.json.Decoder(fast).decode if fast is not None else None
-        kind = MessageType(name, schema, text, check, envelope, fast, fast_check)
+        kind = MessageType(name, schema, text, check, envelope)
         self.types[name] = kind
         return kind
 
