@@ -4,18 +4,26 @@ Every message is a JSON object whose type is named by its schema file ``schemas/
 The runtime adds ``stamp`` {sec, nsec} and a per-publisher ``seq`` to what a node returns.
 Decoding never raises on bad input: it returns a Reject that says why, so the caller can drop,
 count and log it.
+
+The hot path is msgspec: its JSON parser and a type generated from each schema at load time
+(``schema.fast_type``) check a message in compiled code. Whatever it refuses goes through the
+reference path (``json`` and ``schema.compile_schema``), which decides and names the reason, so
+the rejection rules and their reasons are the reference's, whatever the fast path does.
 """
 
 from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from runtime.schema import Check, Invalid, SchemaError, compile_schema
+import msgspec
+
+from runtime.schema import Check, Invalid, SchemaError, compile_schema, fast_type
 
 MAX_PAYLOAD = 256 * 1024
 """Largest payload accepted on the wire [bytes]; larger ones are rejected as ``oversize``."""
@@ -66,6 +74,17 @@ class MessageType:
     check: Check
     envelope: bool = True
 
+    @cached_property
+    def fast(self) -> Any:
+        """The msgspec type generated from ``schema`` (None: only the reference check runs);
+        built on first use, so a process pays only for the types it handles."""
+        return fast_type(self.schema, self.name)
+
+    @cached_property
+    def fast_check(self) -> Callable[[bytes], Any] | None:
+        """Parses JSON bytes into ``fast`` (raising on the first mismatch): the one-pass check."""
+        return msgspec.json.Decoder(self.fast).decode if self.fast is not None else None
+
 
 def _reject_constant(text: str) -> float:
     raise ValueError(f"non-finite literal {text}")
@@ -80,6 +99,28 @@ def _plain(value: Any) -> Any:
     if tolist is not None:
         return tolist()
     raise TypeError(f"cannot encode {type(value).__name__}")
+
+
+_fast_decode = msgspec.json.Decoder().decode
+_fast_encode = msgspec.json.Encoder(enc_hook=_plain).encode
+_FAST_ERRORS = (
+    msgspec.DecodeError,
+    msgspec.ValidationError,
+    TypeError,
+    ValueError,
+    OverflowError,
+    RecursionError,
+)
+
+
+def encode_plain(message: dict) -> bytes:
+    """JSON bytes of a message that ``Registry.checked`` returned (plain and valid)."""
+    return _fast_encode(message)
+
+
+def private_copy(message: dict) -> dict:
+    """A deep copy of a plain message, for a reader that must not share another's view."""
+    return msgspec.to_builtins(message)
 
 
 class Registry:
@@ -109,7 +150,8 @@ class Registry:
         envelope = "stamp" in props and "seq" in props
         if not envelope and not name.startswith(FOREIGN_PREFIXES):
             raise SchemaError(f"schema {name}: every message type needs 'stamp' and 'seq'")
-        kind = MessageType(name, schema, text or json.dumps(schema).encode(), check, envelope)
+        text = text or json.dumps(schema).encode()
+        kind = MessageType(name, schema, text, check, envelope)
         self.types[name] = kind
         return kind
 
@@ -120,15 +162,42 @@ class Registry:
         except KeyError:
             raise KeyError(f"unknown message type {name!r} (known: {sorted(self.types)})") from None
 
+    def message(self, kind: MessageType, payload: dict, t_ns: int, seq: int) -> dict:
+        """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
+        if not kind.envelope:
+            return payload
+        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        message = {"stamp": stamp, "seq": seq, **payload}
+        if "stamp" in payload or "seq" in payload:
+            message["stamp"], message["seq"] = stamp, seq
+        return message
+
+    def checked(self, type_name: str, payload: dict, t_ns: int, seq: int) -> dict | None:
+        """The message as a private tree of plain values that a reader would decode, when the
+        fast check passes; None when it does not (``encode`` then decides what happens)."""
+        kind = self.types[type_name]
+        if kind.fast is None:
+            return None
+        try:
+            message = msgspec.to_builtins(self.message(kind, payload, t_ns, seq), enc_hook=_plain)
+            msgspec.convert(message, kind.fast)
+        except _FAST_ERRORS:
+            return None
+        return message
+
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
-        NaN/inf raise ValueError."""
-        if self.types[type_name].envelope:
-            message = {"stamp": stamp_of(t_ns), "seq": seq}
-            message.update(payload)
-            message["stamp"], message["seq"] = stamp_of(t_ns), seq
-        else:
-            message = payload
+        NaN/inf raise ValueError. A message that fails its schema is still encoded (the
+        readers' decoders reject and count it)."""
+        kind = self.types[type_name]
+        message = self.message(kind, payload, t_ns, seq)
+        if kind.fast_check is not None:
+            try:
+                data = _fast_encode(message)
+                kind.fast_check(data)
+                return data
+            except _FAST_ERRORS:
+                pass
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
@@ -138,6 +207,16 @@ class Registry:
         kind = self.types.get(type_name)
         if kind is None:
             return Reject("unknown-type", type_name)
+        if kind.fast_check is not None:
+            try:
+                kind.fast_check(data)
+                return _fast_decode(data)
+            except _FAST_ERRORS:
+                pass
+        return self._decode_reference(kind, data)
+
+    def _decode_reference(self, kind: MessageType, data: bytes) -> dict | Reject:
+        """The reference decoder: what it accepts is valid, what it rejects it names."""
         try:
             value = _decoder.decode(data.decode("utf-8"))
         except (UnicodeDecodeError, ValueError, RecursionError) as error:
@@ -166,10 +245,12 @@ def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
     if not data:
         return None
     parts = data.split(b":")
-    if len(parts) != 3 or not all(p.isdigit() for p in parts):
+    if len(parts) != 3:
         return None
-    stamp, seq, origin = (int(p) for p in parts)
-    return stamp, seq, origin
+    stamp, seq, origin = parts
+    if stamp.isdigit() and seq.isdigit() and origin.isdigit():
+        return int(stamp), int(seq), int(origin)
+    return None
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:
