@@ -7,6 +7,8 @@ extends: waypoints_current.yaml
 name: hil_mavlink
 description: "Way-points with current, thrusters on an ArduSub autopilot over MAVLink (real time)"
 clock: {mode: realtime}
+processes:
+  plant: [vehicle, sensors]      # the thruster bridge keeps a process of its own
 nodes:
   thrusters:
     backend: mavlink

@@ -9,6 +9,8 @@ extends: waypoints_current.yaml
 name: hil_serial
 description: "Way-points with current, thrusters on a serial bridge (real time)"
 clock: {mode: realtime}
+processes:
+  plant: [vehicle, sensors]      # the thruster bridge keeps a process of its own
 nodes:
   thrusters:
     backend: serial

@@ -12,6 +12,13 @@ environment:
   current: {speed: 0.2, direction: 0.7853981633974483}
 zenoh:
   listen: ["tcp/127.0.0.1:7447"]
+# Where the nodes run under `hil up` (`--processes per-node`: one process each): the emulation,
+# navigation with the current observer, the controller, and the mission supervisor.
+processes:
+  plant: [vehicle, thrusters, sensors]
+  navigation: [navigation]
+  controller: [controller]
+  supervisor: [supervisor, visualizer]
 nodes:
   vehicle: {rate: 50, substeps: 4}
   thrusters: {backend: emulated, rate: 50, time_constant: 0.2}

@@ -186,6 +186,8 @@ def cmd_up(args: argparse.Namespace) -> int:
     from runtime.orchestrator import Orchestrator, UpOptions
 
     stack = load_stack(args)
+    if args.processes == config_mod.PER_NODE:
+        config_mod.per_node(stack)
     duration = args.duration or stack.config["clock"].get("duration")
     path = record_path(stack, args) if not args.connect or args.record else None
     logs = (
@@ -214,10 +216,24 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_node(args: argparse.Namespace) -> int:
-    from runtime.process import run_node
+    from runtime.process import run_process
 
-    stack = load_stack(args, identity=args.name)
-    return run_node(stack, args.name, args.connect.split(",") if args.connect else None)
+    if (args.name is None) == (args.process is None):
+        raise ConfigError("hil node: give a node name or --process NAME (one of the two)")
+    stack = load_stack(args, identity=args.process or args.name)
+    if args.process is not None:
+        if args.process not in stack.processes():
+            raise ConfigError(
+                f"--process: no process {args.process!r} in {stack.name} "
+                f"(have {sorted(stack.processes())})"
+            )
+        name, nodes = args.process, stack.processes()[args.process]
+    elif args.name not in stack.nodes:
+        raise ConfigError(f"hil node: no node {args.name!r} in {stack.name} "
+                          f"(have: {sorted(stack.nodes)})")  # fmt: skip
+    else:
+        name, nodes = args.name, [args.name]
+    return run_process(stack, name, nodes, args.connect.split(",") if args.connect else None)
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -420,6 +436,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", help="lockstep | realtime | warp=N (default: the config's)")
     p.add_argument("--only", metavar="NAMES", help="start only these nodes (comma separated)")
     p.add_argument(
+        "--processes",
+        choices=["config", config_mod.PER_NODE],
+        default="config",
+        help="where the nodes run: the stack's processes: groups (default) or one per node",
+    )
+    p.add_argument(
         "--connect",
         metavar="ENDPOINTS",
         help="join another machine's run instead of owning router and clock (a satellite: "
@@ -435,7 +457,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_up)
 
     p = sub.add_parser("node", help="run one node of a stack by hand")
-    p.add_argument("name", help="node name in the stack")
+    p.add_argument("name", nargs="?", help="node name in the stack")
+    p.add_argument("--process", help="host this process of the stack's processes: instead")
     p.add_argument("--config", required=True, help="stack YAML or shipped config name")
     stack_args(p, optional=False)
     p.add_argument(

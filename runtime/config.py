@@ -76,6 +76,12 @@ RUNTIME_SCHEMA: dict = {
         },
         "schemas": {"type": "array", "items": {"type": "string"}, "default": []},
         "nodes": {"type": "object", "additionalProperties": True},
+        "processes": {
+            "type": "object",
+            "default": {},
+            "additionalProperties": True,
+            "description": "process name -> the nodes it hosts (unlisted nodes: one each)",
+        },
     },
     "required": ["name", "nodes"],
 }
@@ -202,6 +208,14 @@ class Stack:
         """Every output port of the stack by topic."""
         return {topic: port for node in self.nodes.values() for topic, port in node.outputs.items()}
 
+    def processes(self) -> dict[str, list[str]]:
+        """Process name -> the nodes it hosts, every node in exactly one (resolved at load)."""
+        return self.config["processes"]
+
+    def process_of(self) -> dict[str, str]:
+        """Node name -> the name of the process that hosts it."""
+        return {node: name for name, members in self.processes().items() for node in members}
+
     def publisher_of(self) -> dict[str, str]:
         """Topic -> name of the node that publishes it."""
         return {topic: node.name for node in self.nodes.values() for topic in node.outputs}
@@ -323,6 +337,7 @@ def from_dict(
         compile_schema(schema, "stack")(config, "")
     except Invalid as error:
         raise ConfigError(str(error)) from None
+    config["processes"] = _resolve_processes(config["processes"], config["nodes"])
     config["nodes"] = {n: s for n, s in config["nodes"].items() if s.get("enabled", True)}
     parse_clock(config["clock"]["mode"])
     classes = {name: cls for name, cls in classes.items() if name in config["nodes"]}
@@ -333,6 +348,55 @@ def from_dict(
     stack = Stack(config, source.resolve() if source else None, classes)
     _resolve_graph(stack)
     return stack
+
+
+def _resolve_processes(groups: Any, nodes: Mapping[str, Mapping]) -> dict[str, list[str]]:
+    """Every enabled node's process: the ``processes`` groups (disabled nodes left out, empty
+    groups dropped), then one process per unlisted node, named after it."""
+    if not isinstance(groups, dict):
+        raise ConfigError(f"processes: expected a mapping of process name -> nodes, got {groups!r}")
+    host: dict[str, str] = {}
+    out: dict[str, list[str]] = {}
+    for process, members in groups.items():
+        where = f"processes.{process}"
+        try:
+            keys.check_name("process name", process)
+        except ValueError as error:
+            raise ConfigError(f"{where}: {error}") from None
+        if process in RESERVED_NAMES:
+            raise ConfigError(f"{where}: the name {process!r} is reserved by the runtime")
+        if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
+            raise ConfigError(f"{where}: expected a list of node names, got {members!r}")
+        for member in members:
+            if member not in nodes:
+                raise ConfigError(f"{where}: no node {member!r} (have {sorted(nodes)})")
+            if member in host:
+                raise ConfigError(f"{where}: {member} is already hosted by {host[member]}")
+            host[member] = process
+        enabled = [n for n, sec in nodes.items() if n in members and sec.get("enabled", True)]
+        if enabled:
+            out[process] = enabled
+    for name, section in nodes.items():
+        if name in host or not section.get("enabled", True):
+            continue
+        if name in out:
+            raise ConfigError(f"processes.{name}: a process may not take the name of node {name}")
+        out[name] = [name]
+    for process, members in out.items():
+        if process in nodes and members != [process] and process not in members:
+            raise ConfigError(
+                f"processes.{process}: a process may not take the name of node {process}"
+            )
+    return out
+
+
+PER_NODE = "per-node"
+"""``hil up --processes per-node``: one process per node, whatever ``processes`` says."""
+
+
+def per_node(stack: Stack) -> None:
+    """Give every node of ``stack`` a process of its own (``--processes per-node``)."""
+    stack.config["processes"] = {name: [name] for name in stack.nodes}
 
 
 def _stack_schema(classes: Mapping[str, type[Node]]) -> dict:

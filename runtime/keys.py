@@ -86,18 +86,23 @@ def clock(vehicle: str, what: str) -> str:
     return f"{ROOT}/{vehicle}/@clock/{what}"
 
 
-def tick(vehicle: str, name: str) -> str:
-    """Lockstep ticks for node ``name``: only nodes due at a tick are sent it."""
-    return f"{ROOT}/{vehicle}/@clock/tick/{name}"
+def progress(vehicle: str, process: str) -> str:
+    """Lockstep progress of process ``process``: the run time its nodes have stepped through."""
+    return f"{ROOT}/{vehicle}/@clock/progress/{process}"
+
+
+def progresses(vehicle: str) -> str:
+    """Key expression matching every process's lockstep progress."""
+    return f"{ROOT}/{vehicle}/@clock/progress/*"
 
 
 def ack(vehicle: str, name: str) -> str:
-    """Lockstep acknowledgement of node ``name``."""
+    """Final acknowledgement of process ``name`` (or the recorder): what it published in all."""
     return f"{ROOT}/{vehicle}/@clock/ack/{name}"
 
 
 def acks(vehicle: str) -> str:
-    """Key expression matching every lockstep acknowledgement."""
+    """Key expression matching every final acknowledgement."""
     return f"{ROOT}/{vehicle}/@clock/ack/*"
 
 

@@ -1,10 +1,13 @@
-"""``hil up``: start one process per node (and the recorder), own the clock, watch health.
+"""``hil up``: start one process per ``processes:`` group (and the recorder), watch, stop, judge.
 
 The orchestrator opens the router-mode Zenoh session that every process connects to, answers
-the ``@clock/info`` query (mode, epoch, warp), waits for every node's liveliness token, then
-either drives lockstep ticks or lets real-time nodes run on their deadlines. It stops cleanly
-on Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies and its
-``on_failure`` policy says abort.
+the ``@clock/info`` query (mode, epoch, warp, end of the run), waits for every node's liveliness
+token, then starts the run: lockstep processes step on their own as their inputs arrive
+(``runtime/executors/lockstep.py``; the orchestrator only follows their progress markers for
+the status line, the end and a stall), real-time nodes on their deadlines. It stops cleanly on
+Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies and its
+``on_failure`` policy says abort. A process hosts one or more nodes: when it dies, each of its
+nodes is dead, and a restart starts the whole process again.
 
 Health: every node's liveliness token and process is watched. A death (process exit, or token
 gone) follows ``nodes.<name>.on_failure``: ``restart: 0`` (the default) ends the run as before;
@@ -61,6 +64,7 @@ from runtime.executors import (
     EXIT_RUNTIME,
     RunResult,
 )
+from runtime.executors.lockstep import Frontier, parse_marker
 from runtime.node import NS
 from runtime.process import query_info
 from runtime.recorder import RECORDER, Recorder
@@ -232,6 +236,13 @@ class Orchestrator:
             raise ConfigError(
                 f"--only: no node(s) {unknown} in {stack.name} (have {sorted(stack.nodes)})"
             )
+        self.processes = {
+            name: [n for n in members if n in self.local]
+            for name, members in stack.processes().items()
+            if any(n in self.local for n in members)
+        }
+        """The processes this orchestrator starts (``--only``: the listed nodes of each)."""
+        self.process_of = {n: name for name, members in self.processes.items() for n in members}
         self.expected = set(self.local) if self.satellite else set(stack.nodes)
         self.record = options.record
         if self.record is not None and not self.satellite:
@@ -255,6 +266,7 @@ class Orchestrator:
         self._argv: dict[str, list[str]] = {}
         self.children: dict[str, Child] = {}
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
+        self.markers: queue.SimpleQueue = queue.SimpleQueue()
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.interrupted = threading.Event()
         self.status = StatusBoard(list(stack.nodes), period=options.status_period)
@@ -266,9 +278,11 @@ class Orchestrator:
             "warp": self.warp,
             "epoch_ns": int(epoch),
             "epoch_wall_ns": int(epoch),
-            "started": self.mode == "lockstep",
+            "started": False,
             "base_period_ns": stack.base_period_ns(),
         }
+        if options.duration:
+            self.info["end_ns"] = round(options.duration * NS)
         self.log_dir = options.log_dir or Path(
             str(self.record or Path(stack.config["record"]["dir"]) / f"{stack.name}-{os.getpid()}")
             + ".logs"
@@ -320,9 +334,15 @@ class Orchestrator:
     def _on_ack(self, sample: zenoh.Sample) -> None:
         name = keys.node_of_token(str(sample.key_expr))
         ack = _plumbing(sample, _ACK, f"acknowledgement from {name}")
-        if ack is None or not (name == RECORDER or (name in self.stack.nodes and "seqs" in ack)):
+        known = name in self.stack.nodes or name in self.stack.processes()
+        if ack is None or not (name == RECORDER or (known and "seqs" in ack)):
             return
         self.acks.put((name, ack))
+
+    def _on_marker(self, sample: zenoh.Sample) -> None:
+        marker = parse_marker(sample.payload.to_bytes())
+        if marker is not None:
+            self.markers.put(marker)
 
     def _on_request(self, sample: zenoh.Sample) -> None:
         request = _plumbing(sample, _REQUEST, "stop request")
@@ -358,8 +378,14 @@ class Orchestrator:
         ep = ["--connect", ",".join(connect)]
         if self.record is not None and not self.satellite:  # a satellite records in-process
             self._spawn(RECORDER, ["record", str(stack_file), "--out", str(self.record), *ep])
-        for name in self.local:
-            self._argv[name] = ["node", name, "--config", str(stack_file), *ep]
+        for name, members in self.processes.items():
+            if members == [name]:
+                self._argv[name] = ["node", name, "--config", str(stack_file), *ep]
+            else:  # a group, or the listed nodes of one (--only)
+                extra = ["--set", f"processes.{name}={json.dumps(members)}"]
+                self._argv[name] = ["node", "--process", name, "--config", str(stack_file), *ep]
+                if members != self.stack.processes()[name]:
+                    self._argv[name] += extra
             self._spawn(name, self._argv[name])
 
     def _exited(self) -> list[Child]:
@@ -384,15 +410,15 @@ class Orchestrator:
             if reason:
                 return reason
         for child in self._exited():
-            h = self.health.get(child.name)
-            if h is None:  # the recorder
+            if child.name not in self.processes:  # the recorder
                 return f"{child.name} exited with code {child.popen.returncode}"
-            if h.state in ("dead", "failed"):
-                continue
-            if self.satellite and child.popen.returncode == 0:
-                h.state, h.reason = "dead", "stopped by the primary"
-                continue
-            if h.state not in ("dead", "failed"):
+            for name in self.processes[child.name]:
+                h = self.health[name]
+                if h.state in ("dead", "failed"):
+                    continue
+                if self.satellite and child.popen.returncode == 0:
+                    h.state, h.reason = "dead", "stopped by the primary"
+                    continue
                 reason = self._died(h, f"exited with code {child.popen.returncode}")
                 if reason:
                     return reason
@@ -401,8 +427,11 @@ class Orchestrator:
                 h.restart_at = None
                 h.restarts += 1
                 self._set(h, "restarting", f"restart {h.restarts} of {h.restart}", "restarting")
-                log.warning("restarting %s (%d of %d)", h.name, h.restarts, h.restart)
-                self._spawn(h.name, self._argv[h.name])
+                process = self.process_of[h.name]
+                child = self.children.get(process)
+                if child is None or child.popen.poll() is not None:
+                    log.warning("restarting %s (%d of %d)", process, h.restarts, h.restart)
+                    self._spawn(process, self._argv[process])
         return None
 
     def _token(self, name: str, up: bool) -> str | None:
@@ -421,7 +450,7 @@ class Orchestrator:
             return None
         if h.state != "alive":
             return None  # already handled (its process exited first)
-        child = self.children.get(name)
+        child = self.children.get(self.process_of.get(name, name))
         if child is not None and child.popen.poll() is not None:
             return self._died(h, f"exited with code {child.popen.returncode}")
         return self._died(h, "lost (liveliness token gone)")
@@ -442,7 +471,7 @@ class Orchestrator:
             if h.restarts >= h.restart:
                 self._set(h, "failed", reason, event="failed")
                 return f"{h.name} {reason}; gave up after {h.restarts} restart(s)"
-            child = self.children.get(h.name)
+            child = self.children.get(self.process_of[h.name])
             if child is not None and child.popen.poll() is None:
                 child.popen.kill()  # its token is gone but it runs: hung or cut off
                 child.popen.wait()
@@ -514,65 +543,57 @@ class Orchestrator:
         )
 
     # --- clocks ---
-    def _lockstep(self, session: zenoh.Session) -> tuple[int, str, float]:
+    def _lockstep(self) -> tuple[int, str, float]:
+        """Start the data-driven lockstep and follow the progress markers until every process
+        is done (duration or a stop request), a node dies, or nobody progresses any more."""
         stack = self.stack
+        frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
         periods = {name: node.period_ns for name, node in stack.nodes.items()}
-        base = stack.base_period_ns()
-        end_ns = round(self.options.duration * NS) if self.options.duration else None
         step_timeout = stack.config["clock"]["step_timeout"]
-        ticks = {
-            name: transport.reliable_publisher(session, keys.tick(self.vehicle, name))
-            for name in stack.nodes
-        }
-        expect: dict[str, int] = {}
-        k = 0
-        t = 0
+        self.info["started"] = True
+        self.expect = frontier.seqs
+        last_news = time.monotonic()
         while True:
-            t = k * base
-            if end_ns is not None and t >= end_ns:
-                return EXIT_OK, f"duration {self.options.duration:g} s reached", t / NS
+            try:
+                marker = self.markers.get(timeout=0.25)
+            except queue.Empty:
+                marker = None
+            while marker is not None:
+                frontier.update(marker)
+                last_news = time.monotonic()
+                try:
+                    marker = self.markers.get_nowait()
+                except queue.Empty:
+                    marker = None
+            t = max(0, min(frontier.through.values())) / NS
+            self.status.sim_time = t
+            if frontier.done >= set(stack.nodes):
+                stop = frontier.stop
+                if stop is not None:
+                    code = EXIT_OK if stop.ok else EXIT_MISSION_FAILED
+                    return code, stop.reason, stop.t_ns / NS
+                end = self.info.get("end_ns", 0) / NS
+                return EXIT_OK, f"duration {self.options.duration:g} s reached", end
             if self.interrupted.is_set():
-                return EXIT_INTERRUPTED, "interrupted", t / NS
-            due = {name for name, p in periods.items() if t % p == 0}
-            k += 1
-            if not due:
-                continue
+                return EXIT_INTERRUPTED, "interrupted", t
+            reason = self._check_health()
+            if reason:
+                return EXIT_RUNTIME, reason, t
             if not self.faults.empty():
                 self._serve()
-            tick = json.dumps({"k": k, "t": t, "expect": expect}, separators=(",", ":"))
-            for name in due:
-                ticks[name].put(tick)
-            self.status.sim_time = t / NS
-            stop = None
-            waited = 0.0
-            while due:
-                try:
-                    name, data = self.acks.get(timeout=0.25)
-                except queue.Empty:
-                    waited += 0.25
-                    reason = self._check_health()
-                    if reason:
-                        return EXIT_RUNTIME, reason, t / NS
-                    if self.interrupted.is_set():
-                        return EXIT_INTERRUPTED, "interrupted", t / NS
-                    if waited > step_timeout:
-                        return (
-                            EXIT_RUNTIME,
-                            f"tick {k}: no acknowledgement from {sorted(due)}",
-                            t / NS,
-                        )
-                    continue
-                ack = data
-                if ack.get("final"):
-                    continue
-                due.discard(name)
-                expect.update(ack["seqs"])
-                if "stop" in ack and stop is None:
-                    stop = ack["stop"]
-            self.expect = expect
-            if stop is not None:
-                ok, reason = stop
-                return (EXIT_OK if ok else EXIT_MISSION_FAILED), reason, t / NS
+            if time.monotonic() - last_news > step_timeout:
+                waiting = {
+                    n: frontier.through[n] - frontier.through[n] % periods[n] + periods[n]
+                    for n in stack.nodes
+                    if n not in frontier.done
+                }
+                due = min(waiting.values(), default=0)
+                late = sorted(n for n, next_t in waiting.items() if next_t == due)
+                return (
+                    EXIT_RUNTIME,
+                    f"t = {due / NS:g} s: no step from {late} within {step_timeout:g} s",
+                    t,
+                )
 
     def _realtime(self) -> tuple[int, str, float]:
         epoch = time.time_ns() + int(START_MARGIN_S * NS)
@@ -616,6 +637,10 @@ class Orchestrator:
                 session.declare_subscriber(keys.data(self.vehicle, "stats/*"), self._on_stats),
             ]
             self.session = session
+            if self.mode == "lockstep" and not self.satellite:
+                subs.append(
+                    session.declare_subscriber(keys.progresses(self.vehicle), self._on_marker)
+                )
             if not self.satellite:
                 subs.append(
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)
@@ -639,7 +664,7 @@ class Orchestrator:
                 elif self.satellite:
                     code, reason, t_end = self._satellite(session)
                 elif self.mode == "lockstep":
-                    code, reason, t_end = self._lockstep(session)
+                    code, reason, t_end = self._lockstep()
                 else:
                     code, reason, t_end = self._realtime()
                 if code == EXIT_INTERRUPTED:
@@ -702,9 +727,7 @@ class Orchestrator:
         if not self.satellite:
             stop_pub.put(b"{}")
         finals: dict[str, dict] = {}
-        nodes = {
-            n for n in self.local if n in self.children and self.children[n].popen.poll() is None
-        }
+        nodes = {n for n, c in self.children.items() if n != RECORDER and c.popen.poll() is None}
         deadline = time.monotonic() + 5.0
         while nodes - set(finals) and time.monotonic() < deadline:
             try:

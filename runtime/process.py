@@ -1,17 +1,18 @@
-"""One node in its own process, on Zenoh: the lockstep and real-time loops.
+"""One process of a stack on Zenoh: the nodes of one ``processes:`` group, bound to a session.
 
-Lockstep: the orchestrator publishes a tick ``{k, t, expect}``; a node that is due waits until it
-holds every input message published before the tick (``expect`` gives the last seq per topic),
-steps, publishes and acknowledges with the seq of what it published. Real time: the node steps
-on absolute deadlines ``epoch + k * period / warp`` (drift-free), measures its lateness and
-counts overruns. Both publish ``stats/<node>`` once per ``clock.stats_period`` of run time.
+A process hosts one node (``hil node NAME``) or a group (``hil node --process NAME``). Its nodes
+exchange messages in process, in the order ``hil sim`` steps them; every message they publish
+also goes on Zenoh (BLOCK publishers), for the recorder, ``hil echo``, Foxglove and the other
+processes. Each node holds its own liveliness token, so health still names nodes, and a killed
+process takes every token it held with it. The clock loops live in ``runtime/executors/``:
+``lockstep`` (data-driven: a node steps when it holds what the step needs) and ``realtime``
+(absolute deadlines). Both publish ``stats/<node>`` once per ``clock.stats_period`` of run time.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import queue
 import signal
 import threading
 import time
@@ -23,7 +24,6 @@ from runtime import keys, transport
 from runtime.binding import Binding, Outgoing
 from runtime.codec import Registry, attachment, parse_attachment
 from runtime.config import Stack
-from runtime.executors import EXIT_OK, EXIT_RUNTIME
 from runtime.node import NS
 
 log = logging.getLogger("hil.node")
@@ -45,162 +45,139 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
     raise TimeoutError(f"no clock from the orchestrator on {key} within {timeout:g} s")
 
 
-class NodeProcess:
-    """A node bound to a Zenoh session: inputs by callback, outputs by BLOCK publishers."""
+def deliver_in_process(readers: list[Binding], topic: str, data: bytes, origin: int | None) -> None:
+    """Hand one encoded message to the readers in this process: the first decodes (and counts
+    a reject), the others take the decoded message as it is."""
+    message = readers[0].receive(topic, data, origin)
+    if message is not None:
+        for reader in readers[1:]:
+            reader.accept(topic, message, origin)
 
-    def __init__(self, stack: Stack, name: str, session: zenoh.Session, info: dict) -> None:
+
+class ProcessHost:
+    """The nodes of one process on a Zenoh session: inputs from other processes by callback,
+    inputs from this process in process, every output on a BLOCK publisher."""
+
+    def __init__(
+        self, stack: Stack, name: str, nodes: list[str], session: zenoh.Session, info: dict
+    ) -> None:
         self.stack = stack
+        self.name = name
         self.vehicle = stack.vehicle
         self.session = session
         self.info = info
         self.registry = Registry(stack.schema_dirs())
-        node = stack.build(name)
-        self.binding = Binding(node, self.registry, int(info["epoch_ns"]), info["mode"])
+        epoch = int(info["epoch_ns"])
+        self.bindings = [
+            Binding(stack.build(n), self.registry, epoch, info["mode"]) for n in stack.nodes
+            if n in nodes
+        ]  # fmt: skip
         self.stop = threading.Event()
         self.stats_period_ns = round(stack.config["clock"]["stats_period"] * NS)
+        self.local_readers: dict[str, list[Binding]] = {}
+        local_outputs = {t for b in self.bindings for t in b.node.outputs}
+        remote_inputs: dict[str, list[Binding]] = {}
+        for binding in self.bindings:
+            for topic in binding.buffers:
+                side = self.local_readers if topic in local_outputs else remote_inputs
+                side.setdefault(topic, []).append(binding)
+        self.remote_inputs = remote_inputs
         self._subscribers = [
-            session.declare_subscriber(keys.data(self.vehicle, topic), self._on_data(topic))
-            for topic in node.inputs
+            session.declare_subscriber(keys.data(self.vehicle, topic), self._on_data(topic, rs))
+            for topic, rs in remote_inputs.items()
         ]
         self._publishers = {
             topic: transport.reliable_publisher(session, keys.data(self.vehicle, topic))
-            for topic in [*node.outputs, self.binding.stats_topic]
+            for b in self.bindings
+            for topic in [*b.node.outputs, b.stats_topic]
         }
         self._ack = transport.reliable_publisher(session, keys.ack(self.vehicle, name))
-        self._ticks: queue.SimpleQueue = queue.SimpleQueue()
         self._control = [
-            session.declare_subscriber(keys.tick(self.vehicle, name), self._on_tick),
             session.declare_subscriber(keys.clock(self.vehicle, "stop"), self._on_stop),
         ]
         self._request = transport.reliable_publisher(session, keys.clock(self.vehicle, "request"))
-        self._token = session.liveliness().declare_token(keys.node_token(self.vehicle, name))
+        self.on_stop: list[Any] = []
+        """Callables run when the orchestrator says stop (executors hook their wake-ups here)."""
+        self._tokens: list[zenoh.LivelinessToken] = []
 
-    def _on_data(self, topic: str):
-        receive = self.binding.receive
+    def declare_tokens(self) -> None:
+        """Say every node of this process is ready (after the executor has subscribed)."""
+        liveliness = self.session.liveliness()
+        self._tokens = [
+            liveliness.declare_token(keys.node_token(self.vehicle, b.node.name))
+            for b in self.bindings
+        ]
 
+    def _on_data(self, topic: str, readers: list[Binding]):
         def callback(sample: zenoh.Sample) -> None:
             extra = sample.attachment
             header = parse_attachment(extra.to_bytes() if extra is not None else None)
-            receive(topic, sample.payload.to_bytes(), header[2] if header else None)
+            origin = header[2] if header else None
+            deliver_in_process(readers, topic, sample.payload.to_bytes(), origin)
 
         return callback
 
-    def _on_tick(self, sample: zenoh.Sample) -> None:
-        self._ticks.put(sample.payload.to_bytes())
-
     def _on_stop(self, sample: zenoh.Sample) -> None:
-        self.stop.set()
-        self._ticks.put(None)
+        self.halt()
 
-    def _publish(self, outputs: list[Outgoing], t_abs: int) -> None:
-        origin = self.binding.origin
+    def halt(self) -> None:
+        """Stop every loop of this process (orchestrator's stop, SIGTERM)."""
+        self.stop.set()
+        for hook in self.on_stop:
+            hook()
+
+    def step(self, binding: Binding, t_rel: int, lateness: float = 0.0) -> None:
+        """Step one node at ``t_rel``: deliver its outputs in process, then publish them all."""
+        out = binding.step(t_rel, lateness)
+        if binding.stats_due(t_rel, self.stats_period_ns):
+            out.append(binding.stats(t_rel, self.stats_period_ns / NS))
+        self.publish(binding, out, binding.epoch_ns + t_rel)
+
+    def publish(self, binding: Binding, outputs: list[Outgoing], t_abs: int) -> None:
+        origin = binding.origin
         for topic, data, seq in outputs:
+            readers = self.local_readers.get(topic)
+            if readers:
+                deliver_in_process(readers, topic, data, origin)
             self._publishers[topic].put(data, attachment=attachment(t_abs, seq, origin))
 
-    def _step(self, t_rel: int, lateness: float = 0.0) -> None:
-        out = self.binding.step(t_rel, lateness)
-        if self.binding.stats_due(t_rel, self.stats_period_ns):
-            out.append(self.binding.stats(t_rel, self.stats_period_ns / NS))
-        self._publish(out, self.binding.epoch_ns + t_rel)
+    def request_stop(self, node: str, ok: bool, reason: str) -> None:
+        """Real time: ask the orchestrator to end the run."""
+        self._request.put(json.dumps({"node": node, "ok": ok, "reason": reason}))
 
-    def _final_ack(self) -> None:
+    def last_seqs(self) -> dict[str, int]:
+        """Seq of the last message published per output topic of every node here."""
+        seqs: dict[str, int] = {}
+        for binding in self.bindings:
+            seqs.update(binding.last_seqs())
+        return seqs
+
+    def final_ack(self) -> None:
         """Publish the last window's statistics, then tell the orchestrator what was sent."""
-        final = self.binding.final_stats(self.stats_period_ns)
-        if final is not None:
-            self._publish([final], self.binding.epoch_ns + self.binding.last_step_ns)
-        self._ack.put(json.dumps({"final": True, "seqs": self.binding.last_seqs()}))
-
-    def run_lockstep(self) -> int:
-        """Serve ticks until the orchestrator says stop."""
-        timeout = self.stack.config["clock"]["step_timeout"]
-        binding = self.binding
-        node = binding.node
-        while not self.stop.is_set():
-            data = self._ticks.get()
-            if data is None:
-                break
-            tick = json.loads(data)
-            t_rel = tick["t"]
-            if not binding.is_due(t_rel):
-                continue
-            late = binding.wait_for(tick["expect"], timeout)
-            if late:
-                log.error(
-                    "%s: tick %d: inputs %s never arrived within %g s",
-                    node.name,
-                    tick["k"],
-                    late,
-                    timeout,
-                )
-                return EXIT_RUNTIME
-            self._step(t_rel)
-            ack: dict[str, Any] = {"k": tick["k"], "seqs": binding.last_seqs()}
-            if node.stop_request:
-                ack["stop"] = list(node.stop_request)
-                node.stop_request = None
-            self._ack.put(json.dumps(ack))
-        self._final_ack()
-        return EXIT_OK
-
-    def run_realtime(self) -> int:
-        """Step on absolute deadlines until told to stop."""
-        binding = self.binding
-        node = binding.node
-        warp = float(self.info["warp"])
-        epoch_wall = int(self.info["epoch_wall_ns"])
-        period = binding.period_ns
-        wall_period = period / warp
-        now = time.time_ns()
-        k = max(0, -(-(now - epoch_wall) * warp // period)) if now > epoch_wall else 0
-        while not self.stop.is_set():
-            deadline = epoch_wall + k * wall_period
-            delay = (deadline - time.time_ns()) / NS
-            if delay > 0 and self.stop.wait(delay):
-                break
-            lateness = (time.time_ns() - deadline) / NS
-            self._step(int(k * period), lateness)
-            if node.stop_request:
-                ok, reason = node.stop_request
-                node.stop_request = None
-                self._request.put(json.dumps({"node": node.name, "ok": ok, "reason": reason}))
-            k += 1
-            behind = (time.time_ns() - (epoch_wall + k * wall_period)) / wall_period
-            if behind >= 1:
-                skipped = int(behind)
-                binding.overruns += skipped
-                k += skipped
-        self._final_ack()
-        return EXIT_OK
+        for binding in self.bindings:
+            final = binding.final_stats(self.stats_period_ns)
+            if final is not None:
+                self.publish(binding, [final], binding.epoch_ns + binding.last_step_ns)
+        self._ack.put(json.dumps({"final": True, "seqs": self.last_seqs()}))
 
     def close(self) -> None:
-        self.binding.node.close()
+        for binding in self.bindings:
+            binding.node.close()
 
 
-def run_node(stack: Stack, name: str, connect: list[str] | None = None) -> int:
-    """Entry point of ``hil node NAME``: connect, wait for the clock, serve until stopped."""
-    if name not in stack.nodes:
-        raise SystemExit(
-            f"hil node: no node {name!r} in {stack.name} (have: {sorted(stack.nodes)})"
-        )
+def run_process(stack: Stack, name: str, nodes: list[str], connect: list[str] | None = None) -> int:
+    """Entry point of ``hil node``: connect, wait for the clock, serve until stopped."""
+    from runtime.executors import lockstep, realtime
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    stopping = threading.Event()
     with transport.client(stack.config["zenoh"], connect) as session:
         timeout = stack.config["clock"]["start_timeout"]
         info = query_info(session, stack.vehicle, until_started=False, timeout=timeout)
-        proc = NodeProcess(stack, name, session, info)
-
-        def on_term(signum: int, frame: Any) -> None:
-            stopping.set()
-            proc.stop.set()
-            proc._ticks.put(None)
-
-        signal.signal(signal.SIGTERM, on_term)
+        host = ProcessHost(stack, name, nodes, session, info)
+        signal.signal(signal.SIGTERM, lambda signum, frame: host.halt())
         try:
             if info["mode"] == "lockstep":
-                return proc.run_lockstep()
-            info = query_info(session, stack.vehicle, until_started=True, timeout=timeout)
-            proc.info = info
-            proc.binding.epoch_ns = int(info["epoch_ns"])
-            return proc.run_realtime()
+                return lockstep.run(host)
+            return realtime.run(host)
         finally:
-            proc.close()
+            host.close()

@@ -1,0 +1,236 @@
+"""Executor 2: lockstep over Zenoh, data-driven (conservative parallel simulation).
+
+A node stepping at t sees the latest message of each input stamped strictly before t, and every
+node's period is in the graph, so each process knows what its step at t needs: every other node
+has stepped through its last step before t. After each tick at which one of its nodes was due, a
+process publishes a progress marker on ``@clock/progress/<process>``: ``{t, nodes, seqs}`` (its
+nodes have stepped through t; ``seqs`` is the last seq of each output another process reads).
+A process steps t as soon as every other node's marker has reached its last step before t and
+the messages those markers announce are in (the Chandy-Misra-Bryant idea with one base period
+of lookahead; a marker also covers outputs that are not published every step, and ``Raw``
+garbage takes no seq, so nobody waits for a message no reader can decode). Processes pipeline
+across the cores; no tick or acknowledgement goes through the orchestrator.
+
+Stops agree with ``hil sim``: a marker carries a node's stop request (``stop``), every process
+steps the tick of the request and none the next; ``--duration`` ends every process before the
+same run time (``end_ns`` in ``@clock/info``). A process then marks itself ``done`` and waits
+for the orchestrator's ``@clock/stop`` to send its final statistics and acknowledgement.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+import zenoh
+
+from runtime import keys, transport
+from runtime.executors import EXIT_OK
+from runtime.node import NS
+from runtime.process import ProcessHost, query_info
+
+log = logging.getLogger("hil.lockstep")
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A node's request to end the run after its step at ``t_ns`` (``order``: config order)."""
+
+    t_ns: int
+    order: int
+    node: str
+    ok: bool
+    reason: str
+
+
+def last_before(t_ns: int, period_ns: int) -> int:
+    """Run time of the last step before ``t_ns`` of a node with ``period_ns`` (-1: none)."""
+    return (t_ns - 1) // period_ns * period_ns if t_ns > 0 else -1
+
+
+def parse_marker(data: bytes) -> dict | None:
+    """A progress marker checked for shape, or None (anyone may put on these keys)."""
+    try:
+        marker = json.loads(data)
+        ok = (
+            type(marker.get("t")) is int
+            and isinstance(marker.get("nodes"), list)
+            and all(isinstance(n, str) for n in marker["nodes"])
+            and isinstance(marker.get("seqs", {}), dict)
+            and all(type(v) is int for v in marker.get("seqs", {}).values())
+        )
+        stop = marker.get("stop")
+        if stop is not None:
+            ok = ok and isinstance(stop, dict) and type(stop.get("ok")) is bool
+            ok = ok and isinstance(stop.get("reason"), str) and isinstance(stop.get("node"), str)
+    except (ValueError, UnicodeDecodeError, AttributeError):
+        return None
+    return marker if ok else None
+
+
+@dataclass
+class Frontier:
+    """What is known of every node's progress, from the markers: stepped-through run time [ns]
+    per node, last announced seq per topic, the earliest stop request and who is done."""
+
+    order: dict[str, int]
+    through: dict[str, int] = field(default_factory=dict)
+    seqs: dict[str, int] = field(default_factory=dict)
+    stop: Stop | None = None
+    done: set[str] = field(default_factory=set)
+    changed: threading.Condition = field(default_factory=threading.Condition)
+
+    def __post_init__(self) -> None:
+        self.through = {name: -1 for name in self.order}
+
+    def update(self, marker: dict) -> None:
+        """Fold one marker in (from a transport thread)."""
+        with self.changed:
+            t = marker["t"]
+            for name in marker["nodes"]:
+                if name in self.through and t > self.through[name]:
+                    self.through[name] = t
+            for topic, seq in marker.get("seqs", {}).items():
+                if seq > self.seqs.get(topic, -1):
+                    self.seqs[topic] = seq
+            stop = marker.get("stop")
+            if stop is not None and stop["node"] in self.order:
+                self.add_stop(Stop(t, self.order[stop["node"]], stop["node"], stop["ok"],
+                                   stop["reason"]))  # fmt: skip
+            if marker.get("done"):
+                self.done.update(n for n in marker["nodes"] if n in self.order)
+            self.changed.notify_all()
+
+    def add_stop(self, stop: Stop) -> None:
+        """Keep the stop ``hil sim`` would keep: the earliest tick, then config order."""
+        if self.stop is None or (stop.t_ns, stop.order) < (self.stop.t_ns, self.stop.order):
+            self.stop = stop
+
+    def pending(self, needs: dict[str, int]) -> list[str]:
+        """Nodes whose progress has not yet reached ``needs`` (call holding ``changed``)."""
+        return [name for name, need in needs.items() if self.through[name] < need]
+
+
+class Lockstep:
+    """The data-driven lockstep loop of one process (see the module docstring)."""
+
+    def __init__(self, host: ProcessHost) -> None:
+        self.host = host
+        stack = host.stack
+        self.base = stack.base_period_ns()
+        self.local = {b.node.name for b in host.bindings}
+        self.periods = {n: node.period_ns for n, node in stack.nodes.items()}
+        self.frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
+        self.remote = [n for n in stack.nodes if n not in self.local]
+        outside = {t for n in self.remote for t in stack.nodes[n].inputs}
+        self.announce = sorted(
+            t for b in host.bindings for t in [*b.node.outputs, b.stats_topic] if t in outside
+        )
+        self.inputs = {
+            b.node.name: [t for t in b.buffers if t in host.remote_inputs] for b in host.bindings
+        }
+        self.step_timeout = stack.config["clock"]["step_timeout"]
+        self._own = keys.progress(host.vehicle, host.name)
+        self._pub = transport.reliable_publisher(host.session, self._own)
+        self._sub = host.session.declare_subscriber(keys.progresses(host.vehicle), self._on_marker)
+        host.on_stop.append(self._wake)
+
+    def _on_marker(self, sample: zenoh.Sample) -> None:
+        if str(sample.key_expr) == self._own:
+            return
+        marker = parse_marker(sample.payload.to_bytes())
+        if marker is None:
+            log.warning("dropped a malformed progress marker on %s", sample.key_expr)
+            return
+        self.frontier.update(marker)
+
+    def _wake(self) -> None:
+        with self.frontier.changed:
+            self.frontier.changed.notify_all()
+
+    def _wait(self, t: int) -> bool:
+        """Until every other node has stepped through its last step before ``t`` (or a stop
+        before ``t`` is known); False when told to stop meanwhile."""
+        needs = {n: last_before(t, self.periods[n]) for n in self.remote}
+        frontier = self.frontier
+        warned = False
+        started = time.monotonic()
+        with frontier.changed:
+            while True:
+                if self.host.stop.is_set():
+                    return False
+                if frontier.stop is not None and frontier.stop.t_ns < t:
+                    return True
+                late = frontier.pending(needs)
+                if not late:
+                    return True
+                frontier.changed.wait(0.5)
+                if not warned and time.monotonic() - started > self.step_timeout:
+                    log.error("%s: t = %.3f s: still waiting for %s", self.host.name, t / NS, late)
+                    warned = True
+
+    def _marker(self, t: int, stop: Stop | None, done: bool = False) -> None:
+        seqs = self.host.last_seqs()
+        marker: dict = {"t": t, "nodes": sorted(self.local), "seqs": {
+            topic: seqs[topic] for topic in self.announce if topic in seqs}}  # fmt: skip
+        if stop is not None:
+            marker["stop"] = {"node": stop.node, "ok": stop.ok, "reason": stop.reason}
+        if done:
+            marker["done"] = True
+        self._pub.put(json.dumps(marker, separators=(",", ":")))
+
+    def run(self) -> int:
+        """Step every tick this process is due at, in config order, until the run ends."""
+        host = self.host
+        info = host.info
+        end_ns = info.get("end_ns")
+        frontier = self.frontier
+        k = 0
+        last = -1
+        while not host.stop.is_set():
+            t = k * self.base
+            k += 1
+            if end_ns is not None and t >= end_ns:
+                break
+            due = [b for b in host.bindings if t % b.period_ns == 0]
+            if not due:
+                continue
+            if not self._wait(t):
+                break
+            if frontier.stop is not None and frontier.stop.t_ns < t:
+                break
+            for binding in due:
+                expect = {t: frontier.seqs.get(t, -1) for t in self.inputs[binding.node.name]}
+                if expect:
+                    binding.wait_for(expect, self.step_timeout)
+                host.step(binding, t)
+                request = binding.node.stop_request
+                if request is not None:
+                    name = binding.node.name
+                    with frontier.changed:
+                        frontier.add_stop(Stop(t, frontier.order[name], name, *request))
+            own_stop = frontier.stop if frontier.stop and frontier.stop.node in self.local else None
+            self._marker(t, own_stop if own_stop and own_stop.t_ns == t else None)
+            last = t
+        if not host.stop.is_set():
+            self._marker(last, None, done=True)
+            host.stop.wait()
+        host.final_ack()
+        return EXIT_OK
+
+
+def run(host: ProcessHost) -> int:
+    """Serve the lockstep run: subscribe, say ready, wait for the start, step, wait for stop."""
+    loop = Lockstep(host)
+    host.declare_tokens()
+    timeout = host.stack.config["clock"]["start_timeout"]
+    while not host.stop.is_set():
+        try:
+            host.info = query_info(host.session, host.vehicle, until_started=True, timeout=timeout)
+            break
+        except TimeoutError:
+            log.warning("%s: the orchestrator has not started the run yet", host.name)
+    return loop.run()
