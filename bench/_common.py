@@ -163,7 +163,7 @@ def timed_orchestrator(
     time the clock loop apart from start-up and shutdown.
 
     ``overrides`` are ``--set`` style keys (``zenoh.listen`` should name a free port).
-    ``before_loop(orchestrator)`` runs once every node is ready, just before the first tick.
+    ``before_loop(orchestrator)`` runs once every node is ready, just before the run starts.
     With ``profile_dir``, every child runs under cProfile (``<name>.prof``) and the clock loop
     of this process is profiled into ``orchestrator.prof``.
     """
@@ -200,7 +200,7 @@ def timed_orchestrator(
             self.children[name] = Child(name, popen, log_path)
             return None
 
-        def _lockstep(self, session):  # type: ignore[no-untyped-def]
+        def _lockstep(self):  # type: ignore[no-untyped-def]
             if before_loop is not None:
                 before_loop(self)
             profiler = cProfile.Profile() if profile_dir is not None else None
@@ -208,7 +208,7 @@ def timed_orchestrator(
             if profiler is not None:
                 profiler.enable()
             try:
-                return super()._lockstep(session)
+                return super()._lockstep()
             finally:
                 timing["loop_wall_s"] = time.perf_counter() - started
                 if after_loop is not None:

@@ -1,12 +1,14 @@
 """Speed of simulation: the way-point mission with current (configs/waypoints_current.yaml)
-under ``hil sim --no-record``, under ``hil up --clock lockstep --no-record`` (one process per
-node) and in bench/plain_loop.py ``run()`` (same model and laws, no runtime: the floor).
+under ``hil sim --no-record``, under ``hil up --clock lockstep`` with the stack's process groups
+and recording, under ``hil up --clock lockstep --processes per-node --no-record``, and in
+bench/plain_loop.py ``run()`` (same model and laws, no runtime: the floor).
 
     python bench/sim_speed.py [--duration 200] [--repeat 3] [--json]
 
-Each round runs the three side by side; figures are medians over rounds. ``loop`` times only
-the stepping (``inprocess.run`` / the orchestrator's ``_lockstep``); ``cmd`` is the wall time of
-the whole command (interpreter start, imports, spawning the node processes, shutdown).
+Each round runs them side by side; figures are medians over rounds. ``loop`` times only the
+stepping (``inprocess.run`` / the orchestrator's ``_lockstep``, from the start of the run until
+every process is done); ``cmd`` is the wall time of the whole command (interpreter start,
+imports, spawning the processes, the recorder's flush, shutdown).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import cProfile
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -33,6 +36,8 @@ from _common import (
 )
 
 CONFIG = "waypoints_current"
+PER_NODE_BEFORE_RTF = 7.1
+"""Real-time factor of per-node lockstep before the data-driven lockstep (BENCHMARKS.md)."""
 PLAIN_SCENARIO = "waypoints Ud=0.5 Vc=0.2"
 
 
@@ -76,17 +81,25 @@ def sim_cmd(duration: float) -> float:
     return time.perf_counter() - started
 
 
-def up(duration: float, profile: Path | None = None) -> dict[str, Any]:
-    """``hil up --clock lockstep --no-record`` as the CLI runs it, clock loop timed apart;
-    CPU seconds per process (this process is the orchestrator) over the loop."""
+def up(
+    duration: float, profile: Path | None = None, per_node: bool = False, record: bool = False
+) -> dict[str, Any]:
+    """``hil up --clock lockstep`` as the CLI runs it (the stack's groups, or ``per_node``;
+    recording to a temporary MCAP with ``record``), clock loop timed apart; CPU seconds per
+    process (this process is the orchestrator) over the loop."""
     port = free_port()
     sampler = ProcSampler(os.getpid()).start()
     cpu: dict[str, Any] = {}
+    overrides: dict[str, Any] = {"zenoh.listen": [f"tcp/127.0.0.1:{port}"]}
+    if per_node:
+        overrides["processes"] = {}
+    out = Path(tempfile.mkdtemp(prefix="sim-speed-")) / "up.mcap" if record else None
     run = timed_orchestrator(
         CONFIG,
-        {"zenoh.listen": [f"tcp/127.0.0.1:{port}"]},
+        overrides,
         "lockstep",
         duration,
+        record=out,
         before_loop=lambda _: sampler.mark(),
         after_loop=lambda _: cpu.update(sampler.stop()),
         profile_dir=profile,
@@ -104,7 +117,7 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
         profile.mkdir(parents=True, exist_ok=True)
         say(f"profiling into {profile}")
         sim_loop(duration, profile)
-        up(duration, profile)
+        up(duration, profile, record=True)
     rounds = []
     cpu_rounds = []
     for i in range(repeat):
@@ -114,11 +127,14 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
         row["plain_s"] = plain(duration)
         row["sim_loop_s"] = sim_loop(duration)
         row["sim_cmd_s"] = sim_cmd(duration)
-        run = up(duration)
+        run = up(duration, record=True)
         row["up_loop_s"] = run["loop_wall_s"]
         row["up_total_s"] = run["total_wall_s"]
         row["processes"] = run["processes"]
         cpu_rounds.append(run["cpu"])
+        per_node = up(duration, per_node=True)
+        row["per_node_loop_s"] = per_node["loop_wall_s"]
+        row["processes_per_node"] = per_node["processes"]
         say("  " + ", ".join(f"{k} {v:.2f}" for k, v in row.items() if isinstance(v, float)))
         rounds.append(row)
     med = {k: median(r[k] for r in rounds) for k in rounds[0] if isinstance(rounds[0][k], float)}
@@ -127,8 +143,9 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
         ("plain loop (floor)", "plain_s", "bench/plain_loop.py run()"),
         ("hil sim, loop", "sim_loop_s", "inprocess.run"),
         ("hil sim, command", "sim_cmd_s", "hil sim --no-record"),
-        ("hil up lockstep, loop", "up_loop_s", "orchestrator _lockstep"),
-        ("hil up lockstep, command", "up_total_s", "spawn + ready + loop + shutdown"),
+        ("hil up lockstep, groups, loop", "up_loop_s", "recording; orchestrator _lockstep"),
+        ("hil up lockstep, groups, command", "up_total_s", "spawn + ready + loop + shutdown"),
+        ("hil up lockstep, per node, loop", "per_node_loop_s", "--processes per-node --no-record"),
     ):
         wall = med[key]
         rows.append(
@@ -165,11 +182,15 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
         "duration_s": duration,
         "repeat": repeat,
         "processes_up": rounds[0]["processes"],
+        "processes_per_node": rounds[0]["processes_per_node"],
         "rounds": rounds,
         "rows": rows,
         "targets": {
             "hil_sim_rtf>=500": duration / med["sim_loop_s"] >= 500,
-            "lockstep_rtf>=50": duration / med["up_loop_s"] >= 50,
+            "lockstep_groups_rtf>=50": duration / med["up_loop_s"] >= 50,
+            "lockstep_groups>=0.15x_plain": med["plain_s"] / med["up_loop_s"] >= 0.15,
+            f"lockstep_per_node_rtf>=2x{PER_NODE_BEFORE_RTF:g}": duration / med["per_node_loop_s"]
+            >= 2 * PER_NODE_BEFORE_RTF,
         },
     }
 
@@ -177,7 +198,8 @@ def measure(duration: float, repeat: int, profile: Path | None = None) -> dict[s
 def render(result: dict[str, Any]) -> str:
     head = (
         f"{result['config']}: {result['duration_s']:g} s of sim time, median of "
-        f"{result['repeat']} round(s); hil up = {result['processes_up']} node processes; "
+        f"{result['repeat']} round(s); hil up = {result['processes_up']} processes with the "
+        f"groups (recorder included), {result['processes_per_node']} per node; "
         f"loads per round: {', '.join(r['load'] for r in result['rounds'])}"
     )
     cols = [
@@ -189,7 +211,7 @@ def render(result: dict[str, Any]) -> str:
     ]
     targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
     cpu_cols = [
-        ("process", "lockstep process"),
+        ("process", "lockstep process (groups, recording)"),
         ("cpu_share", "CPU (cores) during the loop"),
         ("cpu_ms_per_tick", "CPU ms per 20 ms tick"),
     ]

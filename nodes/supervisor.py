@@ -37,6 +37,7 @@ class Supervisor(Node):
     own watchdog zeroes thrust first when the controller dies.)
     """
 
+    STOPS = True
     PARAMS = {
         "type": "object",
         "required": ["waypoints"],

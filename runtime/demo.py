@@ -62,6 +62,7 @@ class Filter(Node):
 class Sink(Node):
     """Counts distinct ``signal/filtered`` messages, reports a summary, stops at ``stop_after``."""
 
+    STOPS = True
     PARAMS = {
         "type": "object",
         "properties": {

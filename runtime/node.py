@@ -71,6 +71,9 @@ class Node:
     """True for nodes whose outputs start a data path (sensors): the age of the data behind
     any later output is measured from their stamps."""
     STACK_SCHEMA: ClassVar[dict[str, dict]] = {}
+    STOPS: ClassVar[bool] = False
+    """True for nodes that may end the run (``request_stop``): in lockstep every process then
+    waits for their progress, so that every node stops after the same step as in ``hil sim``."""
 
     def __init__(self, spec: NodeSpec) -> None:
         self.spec = spec
@@ -108,6 +111,8 @@ class Node:
 
     def request_stop(self, ok: bool, reason: str) -> None:
         """Ask the executor to end the run after this step (e.g. mission complete or aborted)."""
+        if not self.STOPS:
+            raise RuntimeError(f"{self.name}: a node that ends the run must declare STOPS = True")
         self.stop_request = (ok, reason)
 
     def stamp_time(self, message: Mapping[str, Any]) -> float:

@@ -64,7 +64,7 @@ from runtime.executors import (
     EXIT_RUNTIME,
     RunResult,
 )
-from runtime.executors.lockstep import Frontier, parse_marker
+from runtime.executors.lockstep import Frontier, parse_marker, watched_nodes
 from runtime.node import NS
 from runtime.process import query_info
 from runtime.recorder import RECORDER, Recorder
@@ -78,6 +78,9 @@ START_MARGIN_S = 0.3
 
 HEALTH_PERIOD_S = 0.2
 """Real time: ``health/nodes`` is published this often [s of wall time], and at every change."""
+
+WATCH_PERIOD_S = 0.05
+"""Lockstep: how often the orchestrator looks at the processes' progress [s of wall time]."""
 
 SATELLITE_GRACE_S = 10.0
 """A satellite whose primary is out of reach this long [s of run time] after the end of the
@@ -266,7 +269,8 @@ class Orchestrator:
         self._argv: dict[str, list[str]] = {}
         self.children: dict[str, Child] = {}
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
-        self.markers: queue.SimpleQueue = queue.SimpleQueue()
+        self.markers: dict[str, bytes] = {}
+        """Lockstep: the latest progress marker of each process (parsed by the watcher only)."""
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.interrupted = threading.Event()
         self.status = StatusBoard(list(stack.nodes), period=options.status_period)
@@ -340,9 +344,7 @@ class Orchestrator:
         self.acks.put((name, ack))
 
     def _on_marker(self, sample: zenoh.Sample) -> None:
-        marker = parse_marker(sample.payload.to_bytes())
-        if marker is not None:
-            self.markers.put(marker)
+        self.markers[str(sample.key_expr)] = sample.payload.to_bytes()
 
     def _on_request(self, sample: zenoh.Sample) -> None:
         request = _plumbing(sample, _REQUEST, "stop request")
@@ -550,22 +552,24 @@ class Orchestrator:
         frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
         periods = {name: node.period_ns for name, node in stack.nodes.items()}
         step_timeout = stack.config["clock"]["step_timeout"]
+        watched = watched_nodes(stack)
         self.info["started"] = True
         self.expect = frontier.seqs
         last_news = time.monotonic()
+        seen: dict[str, bytes] = {}
         while True:
-            try:
-                marker = self.markers.get(timeout=0.25)
-            except queue.Empty:
-                marker = None
-            while marker is not None:
-                frontier.update(marker)
+            time.sleep(WATCH_PERIOD_S)
+            for key, data in list(self.markers.items()):
+                if seen.get(key) is data:
+                    continue
+                seen[key] = data
                 last_news = time.monotonic()
-                try:
-                    marker = self.markers.get_nowait()
-                except queue.Empty:
-                    marker = None
-            t = max(0, min(frontier.through.values())) / NS
+                marker = parse_marker(data)
+                if marker is None:
+                    log.warning("dropped a malformed progress marker on %s", key)
+                else:
+                    frontier.update(marker)
+            t = max(0, min(frontier.through[n] for n in watched)) / NS if watched else 0.0
             self.status.sim_time = t
             if frontier.done >= set(stack.nodes):
                 stop = frontier.stop
@@ -585,7 +589,7 @@ class Orchestrator:
                 waiting = {
                     n: frontier.through[n] - frontier.through[n] % periods[n] + periods[n]
                     for n in stack.nodes
-                    if n not in frontier.done
+                    if n not in frontier.done and (n in watched or watched <= frontier.done)
                 }
                 due = min(waiting.values(), default=0)
                 late = sorted(n for n, next_t in waiting.items() if next_t == due)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import zenoh
 
 from runtime import keys, transport
+from runtime.config import Stack
 from runtime.executors import EXIT_OK
 from runtime.node import NS
 from runtime.process import ProcessHost, query_info
@@ -69,6 +70,20 @@ def parse_marker(data: bytes) -> dict | None:
     except (ValueError, UnicodeDecodeError, AttributeError):
         return None
     return marker if ok else None
+
+
+def watched_nodes(stack: Stack) -> set[str]:
+    """Nodes some other process waits for: they publish what a node elsewhere reads, or they
+    may end the run."""
+    process_of = stack.process_of()
+    publisher = stack.publisher_of()
+    out = {name for name, node in stack.nodes.items() if node.STOPS}
+    for name, node in stack.nodes.items():
+        for topic in node.inputs:
+            source = publisher.get(topic)
+            if source is not None and process_of.get(source) != process_of.get(name):
+                out.add(source)
+    return out
 
 
 @dataclass
@@ -124,8 +139,18 @@ class Lockstep:
         self.local = {b.node.name for b in host.bindings}
         self.periods = {n: node.period_ns for n, node in stack.nodes.items()}
         self.frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
-        self.remote = [n for n in stack.nodes if n not in self.local]
-        outside = {t for n in self.remote for t in stack.nodes[n].inputs}
+        publisher = stack.publisher_of()
+        read = {publisher.get(t) for b in host.bindings for t in b.buffers}
+        self.remote = [
+            n for n, node in stack.nodes.items()
+            if n not in self.local and (n in read or node.STOPS)
+        ]  # fmt: skip
+        """The nodes whose progress a step here waits for: those it reads, and those that may
+        end the run (a stop request at t must be seen before anyone steps past t)."""
+        outside = {t for n in stack.nodes if n not in self.local for t in stack.nodes[n].inputs}
+        watched = watched_nodes(stack)
+        self.watched = [b for b in host.bindings if b.node.name in watched]
+        """Nodes here that another process waits for: a marker is due after their steps only."""
         self.announce = sorted(
             t for b in host.bindings for t in [*b.node.outputs, b.stats_topic] if t in outside
         )
@@ -135,7 +160,11 @@ class Lockstep:
         self.step_timeout = stack.config["clock"]["step_timeout"]
         self._own = keys.progress(host.vehicle, host.name)
         self._pub = transport.reliable_publisher(host.session, self._own)
-        self._sub = host.session.declare_subscriber(keys.progresses(host.vehicle), self._on_marker)
+        process_of = stack.process_of()
+        self._subs = [
+            host.session.declare_subscriber(keys.progress(host.vehicle, p), self._on_marker)
+            for p in sorted({process_of[n] for n in self.remote})
+        ]
         host.on_stop.append(self._wake)
 
     def _on_marker(self, sample: zenoh.Sample) -> None:
@@ -212,11 +241,15 @@ class Lockstep:
                     name = binding.node.name
                     with frontier.changed:
                         frontier.add_stop(Stop(t, frontier.order[name], name, *request))
-            own_stop = frontier.stop if frontier.stop and frontier.stop.node in self.local else None
-            self._marker(t, own_stop if own_stop and own_stop.t_ns == t else None)
+            stop = frontier.stop
+            if stop is not None and stop.node in self.local and stop.t_ns == t:
+                self._marker(t, stop)
+            elif any(t % b.period_ns == 0 for b in self.watched):
+                self._marker(t, None)
             last = t
         if not host.stop.is_set():
-            self._marker(last, None, done=True)
+            own = frontier.stop if frontier.stop and frontier.stop.node in self.local else None
+            self._marker(last, own, done=True)
             host.stop.wait()
         host.final_ack()
         return EXIT_OK
