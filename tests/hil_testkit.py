@@ -207,6 +207,23 @@ class Recording:
         return sorted(t for t in self.messages if not t.startswith("stats/"))
 
 
+def assert_same_stream(a: Recording, b: Recording) -> None:
+    """Same data topics; per topic the same count, order, payload bytes, seqs, and publish
+    times relative to each run's ``run.epoch_ns`` (log time is the recorder's receive time)."""
+    assert a.data_topics() == b.data_topics()
+    epochs = [int(r.metadata["run"]["epoch_ns"]) for r in (a, b)]
+    for topic in a.data_topics():
+        x, y = a.payloads(topic), b.payloads(topic)
+        assert len(x) == len(y), f"{topic}: {len(x)} != {len(y)} messages"
+        first = next((i for i, (p, q) in enumerate(zip(x, y, strict=True)) if p != q), None)
+        assert first is None, f"{topic}: message {first} differs: {x[first]!r} != {y[first]!r}"
+        times = [
+            [(m.sequence, m.publish_time - e) for m in r.messages[topic]]
+            for r, e in zip((a, b), epochs, strict=True)
+        ]
+        assert times[0] == times[1], f"{topic}: seqs or times differ"
+
+
 def read_mcap(path: Path) -> Recording:
     """Read every message, channel, schema, metadata record and chunk index of ``path``."""
     rec = Recording(Path(path))

@@ -6,11 +6,21 @@ runs wrote.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
-from hil_testkit import EPOCH_NS, listen, pick_port, read_mcap, run_hil
+from hil_testkit import (
+    EPOCH_NS,
+    Recording,
+    assert_same_stream,
+    listen,
+    pick_port,
+    read_mcap,
+    run_hil,
+)
 
+COMMON = ["--duration", "40", "--epoch-ns", str(EPOCH_NS)]
 AUV_TOPICS = {
     "truth/state",
     "thrusters/cmd",
@@ -27,35 +37,38 @@ AUV_TOPICS = {
 }
 
 
-@pytest.mark.slow
-def test_lockstep_stream_equals_inprocess(tmp_path: Path) -> None:
-    """Same config and seed: same topics, counts, order and payload bytes (floats bit-exact)."""
-    sim, up = tmp_path / "sim.mcap", tmp_path / "up.mcap"
-    common = ["--duration", "40", "--epoch-ns", str(EPOCH_NS)]
+@pytest.fixture(scope="module")
+def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Recording:
+    """40 s of the way-point mission with current under ``hil sim``, the reference."""
+    tmp = tmp_path_factory.mktemp("sim")
     done = run_hil(
-        "sim", "waypoints_current", "--record", str(sim), "--quiet", *common, cwd=tmp_path
+        "sim", "waypoints_current", "--record", str(tmp / "sim.mcap"), "--quiet", *COMMON, cwd=tmp
     )
     assert done.returncode == 0, done.stderr
+    return read_mcap(tmp / "sim.mcap")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("processes", ["config", "per-node"])
+def test_lockstep_stream_equals_inprocess(
+    tmp_path: Path, sim_recording: Recording, processes: str
+) -> None:
+    """Same config and seed, with the stack's process groups and with one process per node:
+    same topics, counts, order, payload bytes (floats bit-exact) and times."""
+    up = tmp_path / "up.mcap"
     done = run_hil(
-        "up",
-        "waypoints_current",
-        "--clock",
-        "lockstep",
-        "--record",
-        str(up),
-        *common,
-        *listen(pick_port()),
-        cwd=tmp_path,
-        timeout=300,
-    )
+        "up", "waypoints_current", "--clock", "lockstep", "--processes", processes,
+        "--record", str(up), *COMMON, *listen(pick_port()), cwd=tmp_path, timeout=300,
+    )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
-    a, b = read_mcap(sim), read_mcap(up)
+    a, b = sim_recording, read_mcap(up)
     assert set(a.data_topics()) >= AUV_TOPICS
-    assert a.data_topics() == b.data_topics()
-    for topic in a.data_topics():
-        assert len(a.payloads(topic)) == len(b.payloads(topic)), topic
-        assert a.digest(topic) == b.digest(topic), f"{topic}: streams differ"
+    assert_same_stream(a, b)
     assert len(a.payloads("truth/state")) == 40 * 50
+    nodes = set(json.loads(b.metadata["graph"]["json"]))
+    grouped = {"plant", "navigation", "controller", "supervisor"}
+    started = {p.stem for p in Path(str(up) + ".logs").glob("*.log")} - {"recorder"}
+    assert started == (grouped if processes == "config" else nodes)
 
 
 @pytest.mark.slow

@@ -1,4 +1,5 @@
-"""Executor 1 (``hil sim``) and executor 2 (``hil up --clock lockstep``) agree.
+"""Executor 1 (``hil sim``) and executor 2 (``hil up --clock lockstep``) agree, whatever the
+placement: one process per node (the demo's default) or nodes grouped in one process.
 
 Same config, seed and epoch give the same stream on every data topic: same count, same order,
 same payload bytes. ``stats/*`` carries wall-clock diagnostics, so it is only checked to exist.
@@ -7,7 +8,7 @@ same payload bytes. ``stats/*`` carries wall-clock diagnostics, so it is only ch
 from __future__ import annotations
 
 import pytest
-from hil_testkit import DEMO, EPOCH_NS, read_mcap, run_hil
+from hil_testkit import DEMO, EPOCH_NS, assert_same_stream, listen, pick_port, read_mcap, run_hil
 
 pytestmark = pytest.mark.slow
 
@@ -58,3 +59,26 @@ def test_a_different_seed_gives_a_different_stream(demo_recordings, tmp_path):
     # ... while the stamps, which do not depend on the seed, are the same.
     stamps = [(m["stamp"], m["seq"]) for m in rec.decoded("signal/raw")]
     assert stamps == [(m["stamp"], m["seq"]) for m in base.decoded("signal/raw")]
+
+
+@pytest.mark.parametrize(
+    "groups",
+    [["processes.chain=[source, filter]"], ["processes.chain=[source, filter, sink]"]],
+    ids=["source+filter, sink", "all in one"],
+)
+def test_a_process_group_gives_the_same_stream(demo_recordings, tmp_path, groups):
+    """Nodes of one process exchange messages in process, the stream stays that of hil sim;
+    the stop request of the sink ends every process after the same step."""
+    path = tmp_path / "grouped.mcap"
+    sets = [arg for group in groups for arg in ("--set", group)]
+    done = run_hil(
+        "up", str(DEMO), "--clock", "lockstep", "--record", str(path), "--epoch-ns",
+        str(EPOCH_NS), *sets, *listen(pick_port()), cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "sink done after 10 s" in done.stdout + done.stderr
+    grouped = read_mcap(path)
+    assert_same_stream(demo_recordings["sim"], grouped)
+    assert_same_stream(demo_recordings["lockstep"], grouped)
+    for topic in STATS_TOPICS:
+        assert grouped.decoded(topic)[-1]["node"] == topic.split("/")[1]
