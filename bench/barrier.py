@@ -1,6 +1,7 @@
 """Lockstep barrier: ticks per second of the runtime's lockstep (``hil up --clock lockstep
---no-record``) with the demo stack (3 nodes) and the way-point stack (7 nodes), against a bare
-zenoh-python barrier with the same process count, side by side in one run.
+--no-record``) with the demo stack (3 processes), the way-point stack with its process groups
+(4) and one process per node (7), against a bare zenoh-python barrier with the same process
+count, side by side in one run.
 
     python bench/barrier.py [--ticks 3000] [--rounds 2] [--json]
 
@@ -11,9 +12,12 @@ process also publishes a 100-byte message per tick that every other process subs
 (all-to-all). ``express``: the same with Zenoh's express flag (no batching) on every publisher.
 Multicast scouting off, loopback TCP endpoints, sessions opened in the children after start.
 
-Runtime: the orchestrator's ``_lockstep`` loop (JSON tick with ``expect`` per due node, node
-waits for its inputs, steps, publishes, acknowledges with JSON seqs), timed apart from start-up.
-Every node of both stacks runs at 50 Hz or divides it, so one tick = one 20 ms base period.
+Runtime: the data-driven lockstep (runtime/executors/lockstep.py: no clock; each process steps
+when the progress markers of the nodes it waits for are in, and publishes its own), timed from
+the start of the run until every process is done. The bare barrier has a central clock, so it
+costs two sequential hops per tick; the runtime costs one hop per tick on its critical path, and
+more work (the nodes' steps, JSON, the router forwarding every data message). Every node of
+both stacks runs at 50 Hz or divides it, so one tick = one 20 ms base period.
 """
 
 from __future__ import annotations
@@ -35,7 +39,11 @@ from _common import (
     timed_orchestrator,
 )
 
-STACKS = (("demo", 3, {"nodes.sink.stop_after": 1.0e6}), ("waypoints_current", 7, {}))
+STACKS = (
+    ("demo", "demo", 3, {"nodes.sink.stop_after": 1.0e6}),
+    ("waypoints_current", "waypoints_current", 4, {}),
+    ("waypoints_current per node", "waypoints_current", 7, {"processes": {}}),
+)
 BASE_S = 0.02
 
 
@@ -153,6 +161,7 @@ def runtime(config: str, overrides: dict[str, Any], ticks: int) -> dict[str, Any
         "ticks": n_ticks,
         "wall_s": run["loop_wall_s"],
         "ticks_per_s": n_ticks / run["loop_wall_s"],
+        "processes": run["processes"],
     }
 
 
@@ -169,10 +178,12 @@ def measure(ticks: int, rounds: int) -> dict[str, Any]:
         load = load_text()
         loads.append(load)
         say(f"round {r + 1}/{rounds} (load {load})")
-        for config, n, overrides in STACKS:
+        for label, config, n, overrides in STACKS:
             res = runtime(config, overrides, ticks)
-            results.setdefault((f"runtime {config}", n), []).append(res["ticks_per_s"])
-            say(f"  runtime {config} ({n} nodes): {res['ticks_per_s']:.0f} ticks/s")
+            if res["processes"] != n:
+                raise RuntimeError(f"{label}: {res['processes']} processes, expected {n}")
+            results.setdefault((f"runtime {label}", n), []).append(res["ticks_per_s"])
+            say(f"  runtime {label} ({n} processes): {res['ticks_per_s']:.0f} ticks/s")
             for name, data, express in variants:
                 res = bare(ctx, n, ticks, data, express)
                 results.setdefault((name, n), []).append(res["ticks_per_s"])
@@ -191,7 +202,7 @@ def measure(ticks: int, rounds: int) -> dict[str, Any]:
                 "per_tick_ms": 1e3 / rate,
             }
         )
-    rows.sort(key=lambda row: (row["processes"], row["barrier"]))
+    rows.sort(key=lambda row: (int(row["processes"].split()[0]), row["barrier"]))
     return {"ticks": ticks, "rounds": rounds, "loads": loads, "rows": rows}
 
 

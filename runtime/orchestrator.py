@@ -271,6 +271,8 @@ class Orchestrator:
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
         self.markers: dict[str, bytes] = {}
         """Lockstep: the latest progress marker of each process (parsed by the watcher only)."""
+        self.marker_events: queue.SimpleQueue = queue.SimpleQueue()
+        """Lockstep: every marker that says done or stop, in arrival order."""
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.interrupted = threading.Event()
         self.status = StatusBoard(list(stack.nodes), period=options.status_period)
@@ -344,7 +346,11 @@ class Orchestrator:
         self.acks.put((name, ack))
 
     def _on_marker(self, sample: zenoh.Sample) -> None:
-        self.markers[str(sample.key_expr)] = sample.payload.to_bytes()
+        data = sample.payload.to_bytes()
+        if b'"done"' in data or b'"stop"' in data:
+            self.marker_events.put(data)  # never overwritten by a later marker (or garbage)
+        else:
+            self.markers[str(sample.key_expr)] = data
 
     def _on_request(self, sample: zenoh.Sample) -> None:
         request = _plumbing(sample, _REQUEST, "stop request")
@@ -559,14 +565,15 @@ class Orchestrator:
         seen: dict[str, bytes] = {}
         while True:
             time.sleep(WATCH_PERIOD_S)
-            for key, data in list(self.markers.items()):
-                if seen.get(key) is data:
-                    continue
-                seen[key] = data
+            news = [d for k, d in list(self.markers.items()) if seen.get(k) is not d]
+            seen.update(self.markers)
+            while not self.marker_events.empty():
+                news.append(self.marker_events.get())
+            for data in news:
                 last_news = time.monotonic()
                 marker = parse_marker(data)
                 if marker is None:
-                    log.warning("dropped a malformed progress marker on %s", key)
+                    log.warning("dropped a malformed progress marker: %r", data[:80])
                 else:
                     frontier.update(marker)
             t = max(0, min(frontier.through[n] for n in watched)) / NS if watched else 0.0

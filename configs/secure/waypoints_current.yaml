@@ -6,7 +6,8 @@
 # that `hil up` runs in (see README.md beside this file), or from elsewhere with --set, e.g.
 #   --set zenoh.credentials=/etc/hil/credentials
 #   --set zenoh.config.transport.link.tls.root_ca_certificate=/etc/hil/ca.pem
-# Each process logs in as the user named after it (its node name; `recorder` for the recorder;
+# Each process logs in as the user named after it (its process name, e.g. `plant` or
+# `controller`, see `processes:`; `recorder` for the recorder;
 # a tool as --set zenoh.identity=NAME) with that user's password from zenoh.credentials (lines
 # `user:password`). Topics not listed below are dropped at the router: add new ones here.
 extends: ../waypoints_current.yaml

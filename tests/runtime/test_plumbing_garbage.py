@@ -1,5 +1,5 @@
-"""Garbage on the runtime's own control keys (acknowledgements, stop requests) is dropped and
-logged by the orchestrator, never raised: a lockstep run and a real-time run both finish."""
+"""Garbage on the runtime's own control keys (acknowledgements, stop requests, lockstep progress
+markers) is dropped and logged, never raised: a lockstep run and a real-time run both finish."""
 
 from __future__ import annotations
 
@@ -24,7 +24,8 @@ def test_garbage_on_control_keys_is_dropped(tmp_path: Path, clock: str) -> None:
         with raw_client(port) as session:
             time.sleep(1.5)
             for key in ("hil/demo/@clock/ack/filter", "hil/demo/@clock/ack/nobody",
-                        "hil/demo/@clock/request"):  # fmt: skip
+                        "hil/demo/@clock/request", "hil/demo/@clock/progress/filter",
+                        "hil/demo/@clock/progress/nobody"):  # fmt: skip
                 for payload in GARBAGE:
                     session.put(key, payload)
             time.sleep(0.5)

@@ -22,6 +22,7 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 IDENTITIES = (
+    "plant",
     "vehicle",
     "thrusters",
     "sensors",
@@ -32,7 +33,8 @@ IDENTITIES = (
     "recorder",
     "operator",
 )
-"""Every user of the test dictionary: the stack's nodes, the recorder and an operator console."""
+"""Every user of the test dictionary: the stack's processes (a grouped one and one per node),
+the recorder and an operator console."""
 
 VALIDITY = datetime.timedelta(hours=2)
 

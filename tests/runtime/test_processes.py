@@ -1,0 +1,78 @@
+"""Process groups (``processes:``): checked at load with the key path of any mistake, unlisted
+nodes get a process of their own, the shipped scenarios group the AUV stack by role, and a
+node that may end the run must say so (``STOPS``)."""
+
+from __future__ import annotations
+
+import pytest
+from hil_testkit import DEMO, REPO, run_hil
+
+from runtime.config import PER_NODE, ConfigError, load, per_node
+from runtime.demo import Filter
+from runtime.node import NodeSpec
+
+PLACE = {"zenoh.listen": ["tcp/127.0.0.1:1"]}
+
+
+def test_unlisted_nodes_get_a_process_each_in_config_order():
+    stack = load(DEMO, {"processes": {"chain": ["filter", "source"]}})
+    assert stack.processes() == {"chain": ["source", "filter"], "sink": ["sink"]}
+    assert stack.process_of() == {"source": "chain", "filter": "chain", "sink": "sink"}
+    per_node(stack)
+    assert stack.processes() == {name: [name] for name in ("source", "filter", "sink")}
+    assert PER_NODE == "per-node"
+
+
+@pytest.mark.parametrize(
+    ("processes", "words"),
+    [
+        ({"chain": ["source", "nobody"]}, "processes.chain: no node 'nobody'"),
+        ({"a": ["source"], "b": ["source", "sink"]}, "processes.b: source is already hosted by a"),
+        ({"chain": "source"}, "processes.chain: expected a list of node names"),
+        ({"bad name": ["source"]}, "processes.bad name: process name"),
+        ({"recorder": ["source"]}, "processes.recorder: the name 'recorder' is reserved"),
+        ({"sink": ["source"]}, "processes.sink: a process may not take the name of node sink"),
+        (["source"], "processes: expected an object"),
+    ],
+)
+def test_bad_groups_fail_at_load_with_their_path(processes, words):
+    with pytest.raises(ConfigError) as info:
+        load(DEMO, {"processes": processes})
+    assert words in str(info.value)
+
+
+def test_disabled_nodes_leave_their_group():
+    overrides = {"processes": {"chain": ["source", "filter"]}, "nodes.filter.enabled": False}
+    stack = load(DEMO, overrides)
+    assert stack.processes() == {"chain": ["source"], "sink": ["sink"]}
+
+
+@pytest.mark.parametrize(
+    ("config", "bridge"),
+    [("waypoints_current", None), ("hil_serial", "thrusters"), ("hil_mavlink", "thrusters")],
+)
+def test_shipped_scenarios_group_by_role(config, bridge):
+    stack = load(REPO / "configs" / f"{config}.yaml", PLACE)
+    plant = ["vehicle", "sensors"] if bridge else ["vehicle", "thrusters", "sensors"]
+    expected = {
+        "plant": plant,
+        "navigation": ["navigation"],
+        "controller": ["controller"],
+        "supervisor": ["supervisor", "visualizer"],
+    }
+    if bridge:
+        expected[bridge] = [bridge]
+    assert stack.processes() == expected
+
+
+def test_a_node_that_does_not_declare_stops_may_not_end_the_run():
+    node = Filter(NodeSpec("filter", {"rate": 50, "tau": 0.2}))
+    with pytest.raises(RuntimeError, match="STOPS = True"):
+        node.request_stop(True, "done")
+
+
+def test_hil_node_needs_a_name_or_a_process(tmp_path):
+    done = run_hil("node", "--config", str(DEMO), cwd=tmp_path)
+    assert done.returncode == 2 and "give a node name or --process" in done.stderr
+    done = run_hil("node", "--process", "nowhere", "--config", str(DEMO), cwd=tmp_path)
+    assert done.returncode == 2 and "no process 'nowhere'" in done.stderr
