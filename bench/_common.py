@@ -272,7 +272,8 @@ def _vm_hwm_kb(pid: int) -> int:
 
 
 def _label(pid: int) -> str:
-    """``node NAME``, ``record`` or the command, from /proc/<pid>/cmdline."""
+    """``node NAME`` (or ``node --process NAME``), ``record`` or the command, from
+    /proc/<pid>/cmdline."""
     try:
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
     except OSError:
@@ -280,6 +281,8 @@ def _label(pid: int) -> str:
     words = [a.decode(errors="replace") for a in argv if a]
     for i, word in enumerate(words):
         if word == "node" and i + 1 < len(words):
+            if words[i + 1] == "--process" and i + 2 < len(words):
+                return words[i + 2]
             return words[i + 1]
         if word == "record":
             return "recorder"

@@ -409,17 +409,17 @@ class Orchestrator:
     def _check_health(self) -> str | None:
         """Follow every death with its node's policy; a reason to abort, or None."""
         now = time.monotonic()
+        first: str | None = None  # every death so far is judged (each node of a dead process)
         while True:
             try:
                 name, up = self.tokens.get_nowait()
             except queue.Empty:
                 break
             reason = self._token(name, up)
-            if reason:
-                return reason
+            first = first or reason
         for child in self._exited():
             if child.name not in self.processes:  # the recorder
-                return f"{child.name} exited with code {child.popen.returncode}"
+                return first or f"{child.name} exited with code {child.popen.returncode}"
             for name in self.processes[child.name]:
                 h = self.health[name]
                 if h.state in ("dead", "failed"):
@@ -428,8 +428,9 @@ class Orchestrator:
                     h.state, h.reason = "dead", "stopped by the primary"
                     continue
                 reason = self._died(h, f"exited with code {child.popen.returncode}")
-                if reason:
-                    return reason
+                first = first or reason
+        if first is not None:
+            return first
         for h in self.health.values():
             if h.restart_at is not None and now >= h.restart_at:
                 h.restart_at = None

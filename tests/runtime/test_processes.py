@@ -4,8 +4,21 @@ node that may end the run must say so (``STOPS``)."""
 
 from __future__ import annotations
 
+import os
+import signal
+
 import pytest
-from hil_testkit import DEMO, REPO, run_hil
+from hil_testkit import (
+    DEMO,
+    REPO,
+    LiveHil,
+    children_of,
+    listen,
+    raw_client,
+    read_mcap,
+    run_hil,
+    wait_for_sample,
+)
 
 from runtime.config import PER_NODE, ConfigError, load, per_node
 from runtime.demo import Filter
@@ -76,3 +89,41 @@ def test_hil_node_needs_a_name_or_a_process(tmp_path):
     assert done.returncode == 2 and "give a node name or --process" in done.stderr
     done = run_hil("node", "--process", "nowhere", "--config", str(DEMO), cwd=tmp_path)
     assert done.returncode == 2 and "no process 'nowhere'" in done.stderr
+
+
+def group_pid(up_pid: int, process: str) -> int | None:
+    """PID of the ``hil node --process NAME`` child of the orchestrator ``up_pid``."""
+    for pid, argv in children_of(up_pid).items():
+        if "--process" in argv and argv[argv.index("--process") + 1] == process:
+            return pid
+    return None
+
+
+@pytest.mark.slow
+def test_a_killed_group_reports_each_node_and_restarts_as_one(tmp_path, port):
+    """SIGKILL of a process hosting two nodes: both die on ``health/nodes``, the process is
+    started again once, both are back, and the run ends at its duration."""
+    out = tmp_path / "group.mcap"
+    up = LiveHil(
+        "up", str(DEMO), "--clock", "realtime", "--duration", "12", "--record", str(out),
+        "--set", "processes.chain=[source, filter]", "--set", "nodes.sink.stop_after=1000",
+        "--set", "nodes.source.on_failure={restart: 1, backoff: 0.2}",
+        "--set", "nodes.filter.on_failure={restart: 1, backoff: 0.2}",
+        *listen(port), cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        with raw_client(port) as session:
+            assert wait_for_sample(session, "hil/demo/signal/filtered", timeout=30) is not None
+        pid = group_pid(up.popen.pid, "chain")
+        assert pid is not None, up.text()
+        os.kill(pid, signal.SIGKILL)
+        code = up.wait(timeout=60)
+    finally:
+        up.kill()
+    text = up.text()
+    assert code == 0, text
+    assert text.count("restarting chain") == 1, text
+    events = [(m["event"], m["node"]) for m in read_mcap(out).decoded("health/nodes") if m["event"]]
+    for node in ("source", "filter"):
+        assert ("died", node) in events and ("back", node) in events, events
+        assert events.index(("died", node)) < events.index(("back", node))
