@@ -9,17 +9,12 @@ Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies 
 ``on_failure`` policy says abort. A process hosts one or more nodes: when it dies, each of its
 nodes is dead, and a restart starts the whole process again.
 
-Health: every node's liveliness token and process is watched. A death (process exit, or token
-gone) follows ``nodes.<name>.on_failure``: ``restart: 0`` (the default) ends the run as before;
-``restart: N`` restarts a node of this orchestrator up to N times, after ``backoff`` seconds,
-``factor`` times longer each time (at most ``backoff_max``); the new process rejoins the
-real-time schedule from the epoch. A node of another host (``--only`` on both sides) cannot be
-restarted from here: with ``restart: N`` its loss is tolerated N times and it is "back" when its
-token returns. In real time every death, restart and return is logged on stderr and published
-on ``health/nodes`` (``hil.NodeHealth``, also every ``HEALTH_PERIOD_S``), which the recorder
-keeps and the supervisor reads. Lockstep restarts nothing: a tick cannot complete without the
-dead node, so any death ends the run (and lockstep publishes no health topic, which keeps its
-stream equal to the in-process one).
+Rooms: the clock loops live in ``runtime/executors/`` (the orchestrator only starts the run and
+follows the lockstep progress markers), health and restarts in ``runtime/health.py`` (every
+death, restart and return is logged on stderr and, in real time, published on ``health/nodes``,
+which the recorder keeps and the supervisor reads; lockstep restarts nothing and publishes no
+health topic, which keeps its stream equal to the in-process one). The orchestrator composes
+them with placement (which processes to start), the fault queryable and satellites.
 
 Satellites: ``hil up --only NODES --connect PRIMARY`` owns neither clock nor run. It opens a
 router of its own on ``--listen`` (default: a free loopback port), linked router-to-router to
@@ -30,8 +25,8 @@ recorder only). It ends when its nodes have stopped (``@clock/stop`` from the pr
 ``SATELLITE_GRACE_S`` after the end of the run (``--duration``) if the primary is still out of
 reach then. Real time survives a partition: each side runs on, the thrusters' watchdog zeroes
 thrust, the primary counts the remote nodes "lost" against their ``on_failure`` policy and
-"back" when the link heals. Lockstep does not: a tick cannot complete across a cut link, and
-the run ends after ``clock.step_timeout``.
+"back" when the link heals. Lockstep does not: no process steps past what it has not heard
+from across a cut link, and the run ends after ``clock.step_timeout``.
 
 Faults: the ``@fault`` queryable takes ``hil fault`` requests, checks them against
 ``hil.FaultCommand`` and hands them to the node on ``faults/inject/<node>`` (recorded).
@@ -65,6 +60,7 @@ from runtime.executors import (
     RunResult,
 )
 from runtime.executors.lockstep import Frontier, parse_marker, watched_nodes
+from runtime.health import Health, NodeHealth
 from runtime.node import NS
 from runtime.process import query_info
 from runtime.recorder import RECORDER, Recorder
@@ -76,71 +72,12 @@ log = logging.getLogger("hil.up")
 START_MARGIN_S = 0.3
 """Real time: the epoch is set this far after every node is ready, so all start at t = 0."""
 
-HEALTH_PERIOD_S = 0.2
-"""Real time: ``health/nodes`` is published this often [s of wall time], and at every change."""
-
 WATCH_PERIOD_S = 0.05
 """Lockstep: how often the orchestrator looks at the processes' progress [s of wall time]."""
 
 SATELLITE_GRACE_S = 10.0
 """A satellite whose primary is out of reach this long [s of run time] after the end of the
 run (``--duration``) stops its own nodes: nobody is left to say stop."""
-
-
-@dataclass
-class NodeHealth:
-    """What the orchestrator knows of one node: state, counters and its ``on_failure`` policy."""
-
-    name: str
-    local: bool
-    restart: int = 0
-    backoff: float = 1.0
-    factor: float = 2.0
-    backoff_max: float = 30.0
-    state: str = "starting"
-    alive: bool = False
-    deaths: int = 0
-    restarts: int = 0
-    since: float = 0.0
-    reason: str = ""
-    restart_at: float | None = None
-    """Monotonic time [s] at which a dead local node is started again."""
-
-    @classmethod
-    def of(cls, name: str, section: dict, local: bool) -> NodeHealth:
-        policy = section.get("on_failure") or {}
-        return cls(
-            name,
-            local,
-            restart=int(policy.get("restart", 0)),
-            backoff=float(policy.get("backoff", 1.0)),
-            factor=float(policy.get("factor", 2.0)),
-            backoff_max=float(policy.get("backoff_max", 30.0)),
-        )
-
-    @property
-    def policy(self) -> str:
-        if not self.restart:
-            return "abort"
-        return f"restart {self.restart}, backoff {self.backoff:g} s x {self.factor:g}"
-
-    def delay(self) -> float:
-        """Back-off before the next restart [s]."""
-        return min(self.backoff * self.factor**self.restarts, self.backoff_max)
-
-    def entry(self) -> dict:
-        """This node's entry in ``health/nodes``."""
-        return {
-            "name": self.name,
-            "state": self.state,
-            "alive": self.alive,
-            "local": self.local,
-            "deaths": self.deaths,
-            "restarts": self.restarts,
-            "policy": self.policy,
-            "since": self.since,
-            "reason": self.reason[:200],
-        }
 
 
 _SEQS = {"type": "object", "additionalProperties": True}
@@ -252,22 +189,11 @@ class Orchestrator:
             self.expected.add(RECORDER)
         self.recorder: Recorder | None = None
         """A satellite's in-process recorder (the primary's is a process of its own)."""
-        self.alive: set[str] = set()
-        self.deaths: list[tuple[str, float]] = []
-        self.tokens: queue.SimpleQueue = queue.SimpleQueue()
-        self.health = {
-            name: NodeHealth.of(name, stack.config["nodes"][name], name in self.local)
-            for name in (self.local if self.satellite else stack.nodes)
-        }
         self.registry = Registry(stack.schema_dirs())
         self.seq: dict[str, int] = {}
         self.faults: queue.SimpleQueue = queue.SimpleQueue()
-        self._health_pub: zenoh.Publisher | None = None
         self._inject_pubs: dict[str, zenoh.Publisher] = {}
         self.session: zenoh.Session | None = None
-        self._next_health = 0.0
-        self._argv: dict[str, list[str]] = {}
-        self.children: dict[str, Child] = {}
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
         self.markers: dict[str, bytes] = {}
         """Lockstep: the latest progress marker of each process (parsed by the watcher only)."""
@@ -275,7 +201,23 @@ class Orchestrator:
         """Lockstep: every marker that says done or stop, in arrival order."""
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.interrupted = threading.Event()
+        self._argv: dict[str, list[str]] = {}
+        self.children: dict[str, Child] = {}
         self.status = StatusBoard(list(stack.nodes), period=options.status_period)
+        self.health = Health(
+            {
+                name: NodeHealth.of(name, stack.config["nodes"][name], name in self.local)
+                for name in (self.local if self.satellite else stack.nodes)
+            },
+            mode=self.mode,
+            satellite=self.satellite,
+            processes=self.processes,
+            expected=self.expected,
+            children=self.children,
+            respawn=lambda process: self._spawn(process, self._argv[process]),
+            run_time=self._run_time,
+            status=self.status,
+        )
         epoch = options.epoch_ns
         if epoch is None:
             epoch = stack.config["clock"].get("epoch_ns", time.time_ns())
@@ -295,18 +237,6 @@ class Orchestrator:
         )
 
     # --- Zenoh callbacks (transport threads) ---
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        name = keys.node_of_token(str(sample.key_expr))
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.alive.add(name)
-            self.status.set_state(name, "alive")
-            self.tokens.put((name, True))
-        else:
-            self.alive.discard(name)
-            self.deaths.append((name, time.monotonic()))
-            self.status.set_state(name, "DEAD")
-            self.tokens.put((name, False))
-
     def _on_fault(self, query: zenoh.Query) -> None:
         """``hil fault``: check the request, queue it for the main loop, say what happened."""
         try:
@@ -396,9 +326,6 @@ class Orchestrator:
                     self._argv[name] += extra
             self._spawn(name, self._argv[name])
 
-    def _exited(self) -> list[Child]:
-        return [c for c in self.children.values() if c.popen.poll() is not None]
-
     # --- health ---
     def _run_time(self) -> float:
         """Run time now [s]: the current tick in lockstep, the scaled wall clock in real time."""
@@ -406,111 +333,12 @@ class Orchestrator:
             return self.status.sim_time
         return max(0.0, (time.time_ns() - self.info["epoch_wall_ns"]) * self.warp / NS)
 
-    def _check_health(self) -> str | None:
-        """Follow every death with its node's policy; a reason to abort, or None."""
-        now = time.monotonic()
-        first: str | None = None  # every death so far is judged (each node of a dead process)
-        while True:
-            try:
-                name, up = self.tokens.get_nowait()
-            except queue.Empty:
-                break
-            reason = self._token(name, up)
-            first = first or reason
-        for child in self._exited():
-            if child.name not in self.processes:  # the recorder
-                return first or f"{child.name} exited with code {child.popen.returncode}"
-            for name in self.processes[child.name]:
-                h = self.health[name]
-                if h.state in ("dead", "failed"):
-                    continue
-                if self.satellite and child.popen.returncode == 0:
-                    h.state, h.reason = "dead", "stopped by the primary"
-                    continue
-                reason = self._died(h, f"exited with code {child.popen.returncode}")
-                first = first or reason
-        if first is not None:
-            return first
-        for h in self.health.values():
-            if h.restart_at is not None and now >= h.restart_at:
-                h.restart_at = None
-                h.restarts += 1
-                self._set(h, "restarting", f"restart {h.restarts} of {h.restart}", "restarting")
-                process = self.process_of[h.name]
-                child = self.children.get(process)
-                if child is None or child.popen.poll() is not None:
-                    log.warning("restarting %s (%d of %d)", process, h.restarts, h.restart)
-                    self._spawn(process, self._argv[process])
-        return None
-
-    def _token(self, name: str, up: bool) -> str | None:
-        h = self.health.get(name)
-        if h is None:
-            if not up and name == RECORDER and RECORDER in self.expected:
-                return f"{name} lost (liveliness token gone)"
-            return None
-        h.alive = up
-        if up:
-            if h.state in ("dead", "restarting"):
-                log.warning("%s is back (%s)", name, h.reason)
-                self._set(h, "alive", f"back after {h.deaths} death(s)", event="back")
-            elif h.state == "starting":
-                self._set(h, "alive", "ready", event="")
-            return None
-        if h.state != "alive":
-            return None  # already handled (its process exited first)
-        child = self.children.get(self.process_of.get(name, name))
-        if child is not None and child.popen.poll() is not None:
-            return self._died(h, f"exited with code {child.popen.returncode}")
-        return self._died(h, "lost (liveliness token gone)")
-
-    def _died(self, h: NodeHealth, reason: str) -> str | None:
-        """Log a death and restart, tolerate or give up by the policy; a reason to abort."""
-        h.deaths += 1
-        h.alive = False
-        t = self._run_time()
-        log.error("%s died at t = %.3f s: %s (policy: %s)", h.name, t, reason, h.policy)
-        if not h.restart:
-            self._set(h, "failed", reason, event="failed")
-            return f"{h.name} {reason}"
-        if self.mode == "lockstep":
-            self._set(h, "failed", reason, event="failed")
-            return f"{h.name} {reason} (lockstep cannot restart a node: the tick needs it)"
-        if h.local:
-            if h.restarts >= h.restart:
-                self._set(h, "failed", reason, event="failed")
-                return f"{h.name} {reason}; gave up after {h.restarts} restart(s)"
-            child = self.children.get(self.process_of[h.name])
-            if child is not None and child.popen.poll() is None:
-                child.popen.kill()  # its token is gone but it runs: hung or cut off
-                child.popen.wait()
-            h.restart_at = time.monotonic() + h.delay()
-            log.warning("%s: restart %d of %d in %.2f s", h.name, h.restarts + 1, h.restart,
-                        h.delay())  # fmt: skip
-        elif h.deaths > h.restart:
-            self._set(h, "failed", reason, event="failed")
-            return f"{h.name} {reason}; lost more than {h.restart} time(s)"
-        self._set(h, "dead", reason, event="died" if h.local else "lost")
-        return None
-
-    def _set(self, h: NodeHealth, state: str, reason: str, event: str | None = None) -> None:
-        h.state, h.reason, h.since = state, reason, self._run_time()
-        self.status.set_state(h.name, state if state != "failed" else "DEAD")
-        if event is not None:
-            self._publish_health(event, h.name, reason)
-
-    def _publish_health(self, event: str = "", node: str = "", reason: str = "") -> None:
-        """``health/nodes`` (real time only), stamped with the run time."""
-        if self._health_pub is None or self.mode == "lockstep" or not self.info["started"]:
-            return
-        payload = {
-            "nodes": [h.entry() for h in self.health.values()],
-            "event": event,
-            "node": node,
-            "reason": reason[:200],
-        }
-        self._put(self._health_pub, keys.HEALTH, "hil.NodeHealth", payload)
-        self._next_health = time.monotonic() + HEALTH_PERIOD_S
+    def _publish_health(self, pub: zenoh.Publisher, payload: dict) -> bool:
+        """``health/nodes`` (real time, once started), stamped with the run time."""
+        if not self.info["started"]:
+            return False
+        self._put(pub, keys.HEALTH, "hil.NodeHealth", payload)
+        return True
 
     def _put(self, pub: zenoh.Publisher, topic: str, type_name: str, payload: dict) -> None:
         seq = self.seq.get(topic, 0)
@@ -533,20 +361,20 @@ class Orchestrator:
                 self._inject_pubs[topic] = pub
             log.warning("fault request for %s: %s", node, json.dumps(fault, sort_keys=True))
             self._put(pub, topic, "hil.FaultCommand", {"node": node, "fault": fault})
-        if time.monotonic() >= self._next_health:
-            self._publish_health()
+        if time.monotonic() >= self.health.next_publish:
+            self.health.publish()
 
     def _wait_ready(self) -> str | None:
         deadline = time.monotonic() + self.stack.config["clock"]["start_timeout"]
         while time.monotonic() < deadline and not self.interrupted.is_set():
-            if self.expected <= self.alive:
+            if self.expected <= self.health.alive:
                 return None
-            exited = self._exited()
+            exited = self.health.exited()
             if exited:
                 child = exited[0]
                 return f"{child.name} exited with code {child.popen.returncode} before it was ready"
             time.sleep(0.02)
-        missing = sorted(self.expected - self.alive)
+        missing = sorted(self.expected - self.health.alive)
         return (
             "interrupted" if self.interrupted.is_set() else f"not ready within timeout: {missing}"
         )
@@ -588,7 +416,7 @@ class Orchestrator:
                 return EXIT_OK, f"duration {self.options.duration:g} s reached", end
             if self.interrupted.is_set():
                 return EXIT_INTERRUPTED, "interrupted", t
-            reason = self._check_health()
+            reason = self.health.check()
             if reason:
                 return EXIT_RUNTIME, reason, t
             if not self.faults.empty():
@@ -619,7 +447,7 @@ class Orchestrator:
                 return EXIT_OK, f"duration {duration:g} s reached", t
             if self.interrupted.is_set():
                 return EXIT_INTERRUPTED, "interrupted", t
-            reason = self._check_health()
+            reason = self.health.check()
             if reason:
                 return EXIT_RUNTIME, reason, t
             self._serve()
@@ -640,7 +468,7 @@ class Orchestrator:
         session = transport.router(zsec, listen=local, connect=self.options.connect)
         with session:
             live = session.liveliness().declare_subscriber(
-                keys.node_tokens(self.vehicle), self._on_token, history=True
+                keys.node_tokens(self.vehicle), self.health.on_token, history=True
             )
             subs = [
                 live,
@@ -660,9 +488,10 @@ class Orchestrator:
                 subs.append(
                     session.declare_queryable(keys.fault_request(self.vehicle), self._on_fault)
                 )
-                self._health_pub = transport.reliable_publisher(
+                health_pub = transport.reliable_publisher(
                     session, keys.data(self.vehicle, keys.HEALTH)
                 )
+                self.health.sink = lambda payload: self._publish_health(health_pub, payload)
             attached = [hook(session, self.vehicle) for hook in self.options.session_hooks]
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))
             finish_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "finish"))
@@ -715,14 +544,14 @@ class Orchestrator:
             t = self.status.sim_time = self._run_time()
             if self.interrupted.is_set():
                 return EXIT_INTERRUPTED, "interrupted", t
-            exited = self._exited()
+            exited = self.health.exited()
             if exited and len(exited) == len(self.children):
                 return EXIT_OK, "the primary stopped the run", t
-            reason = self._check_health()
-            if reason and not self.alive:
+            reason = self.health.check()
+            if reason and not self.health.alive:
                 return EXIT_OK, "the primary stopped the run", t
             overdue = duration is not None and t > duration + SATELLITE_GRACE_S
-            if overdue and not remote & self.alive:
+            if overdue and not remote & self.health.alive:
                 for child in self.children.values():
                     if child.popen.poll() is None:
                         child.popen.terminate()  # a node stops cleanly on SIGTERM
