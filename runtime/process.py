@@ -46,17 +46,22 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
 
 
 def deliver_in_process(readers: list[Binding], topic: str, data: bytes, origin: int | None) -> None:
-    """Hand one encoded message to the readers in this process: the first decodes (and counts
-    a reject), the others take the decoded message as it is."""
+    """Hand one encoded message to the readers in this process: the first decodes, the others
+    take the decoded message as it is; a rejected one is counted by every reader, as it would be
+    in processes of their own."""
     message = readers[0].receive(topic, data, origin)
-    if message is not None:
-        for reader in readers[1:]:
+    for reader in readers[1:]:
+        if message is None:
+            reader.receive(topic, data, origin)
+        else:
             reader.accept(topic, message, origin)
 
 
 class ProcessHost:
     """The nodes of one process on a Zenoh session: inputs from other processes by callback,
-    inputs from this process in process, every output on a BLOCK publisher."""
+    inputs from this process in process, every output on a BLOCK publisher. A foreign message on
+    a topic published here (a tool, garbage) still reaches the readers here, checked and counted
+    as it would be in a process of their own."""
 
     def __init__(
         self, stack: Stack, name: str, nodes: list[str], session: zenoh.Session, info: dict
@@ -85,6 +90,14 @@ class ProcessHost:
         self._subscribers = [
             session.declare_subscriber(keys.data(self.vehicle, topic), self._on_data(topic, rs))
             for topic, rs in remote_inputs.items()
+        ]
+        self._subscribers += [  # what another session puts on a topic published here
+            session.declare_subscriber(
+                keys.data(self.vehicle, topic),
+                self._on_data(topic, rs),
+                allowed_origin=zenoh.Locality.REMOTE,
+            )
+            for topic, rs in self.local_readers.items()
         ]
         self._publishers = {
             topic: transport.reliable_publisher(session, keys.data(self.vehicle, topic))
