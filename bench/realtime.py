@@ -2,7 +2,7 @@
 60 --record ...``), then its MCAP: per-node period jitter p50/p99/max and overruns (from
 ``stats/<node>``), the age of the data behind each thrusters/cmd (the controller's
 ``age_p50_s``/``age_p99_s``), and CPU share and peak RSS per process (sampled from /proc while
-the run goes on).
+the run goes on; a process of several nodes, e.g. ``plant``, has a row of its own).
 
     python bench/realtime.py [--duration 60] [--json]
 
@@ -97,9 +97,9 @@ def measure(duration: float) -> dict[str, Any]:
     rows = summarize(stats)
     for row in rows:
         row.update(cpu.get(row["node"], {}))
-    for name in ("orchestrator", "recorder"):
-        if name in cpu:
-            rows.append({"node": name, **cpu[name]})
+    named = {row["node"] for row in rows}
+    for name in sorted(set(cpu) - named):  # a process of several nodes, the orchestrator...
+        rows.append({"node": name, **cpu[name]})
     controller = next((r for r in rows if r["node"] == "controller"), {})
     age_limit_ms = 1e3 * CONTROLLER_PERIOD_S + 5.0
     nodes = [r for r in rows if "jitter_p99_ms" in r]
