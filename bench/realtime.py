@@ -4,7 +4,7 @@
 ``age_p50_s``/``age_p99_s``), and CPU share and peak RSS per process (sampled from /proc while
 the run goes on; a process of several nodes, e.g. ``plant``, has a row of its own).
 
-    python bench/realtime.py [--duration 60] [--json]
+    python bench/realtime.py [--duration 60] [--processes config|per-node] [--json]
 
 Jitter is the wake-up lateness of each step against its absolute deadline (the period error).
 Each node publishes one stats window per second of run time; the table gives the median over
@@ -68,13 +68,14 @@ def summarize(stats: dict[str, list[dict]]) -> list[dict[str, Any]]:
     return rows
 
 
-def measure(duration: float) -> dict[str, Any]:
+def measure(duration: float, processes: str = "config") -> dict[str, Any]:
     folder = Path(tempfile.mkdtemp(prefix="bench-realtime-"))
     path = folder / "run.mcap"
     port = free_port()
     argv = [sys.executable, "-m", "runtime.cli", "--log-level", "WARNING", "up", CONFIG]
     argv += ["--clock", "realtime", "--duration", f"{duration:g}", "--record", str(path)]
     argv += ["--listen", f"tcp/127.0.0.1:{port}", "--status-period", "3600"]
+    argv += ["--processes", processes]
     load_before = load_text()
     say(f"hil up {CONFIG} --clock realtime --duration {duration:g} (load {load_before})")
     started = time.perf_counter()
@@ -158,8 +159,14 @@ def render(result: dict[str, Any]) -> str:
 def main() -> int:
     p = parser(__doc__)
     p.add_argument("--duration", type=float, default=60.0, help="run time [s] (default 60)")
+    p.add_argument(
+        "--processes",
+        default="config",
+        choices=["config", "per-node"],
+        help="the stack's process groups (default) or one process per node",
+    )
     args = p.parse_args()
-    emit(args, measure(args.duration), render)
+    emit(args, measure(args.duration, args.processes), render)
     return 0
 
 
