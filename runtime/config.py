@@ -312,12 +312,7 @@ def from_dict(
     classes: dict[str, type[Node]] = {}
     for name, section in raw["nodes"].items():
         where = f"nodes.{name}"
-        try:
-            keys.check_name("node name", name)
-        except ValueError as error:
-            raise ConfigError(f"{where}: {error}") from None
-        if name in RESERVED_NAMES:
-            raise ConfigError(f"{where}: the name {name!r} is reserved by the runtime")
+        _check_name("node name", name, where)
         if section is None:
             section = raw["nodes"][name] = {}
         if not isinstance(section, dict):
@@ -350,6 +345,16 @@ def from_dict(
     return stack
 
 
+def _check_name(kind: str, name: str, where: str) -> None:
+    """A node or process name must be one legal key chunk and not one the runtime uses."""
+    try:
+        keys.check_name(kind, name)
+    except ValueError as error:
+        raise ConfigError(f"{where}: {error}") from None
+    if name in RESERVED_NAMES:
+        raise ConfigError(f"{where}: the name {name!r} is reserved by the runtime")
+
+
 def _resolve_processes(groups: Any, nodes: Mapping[str, Mapping]) -> dict[str, list[str]]:
     """Every enabled node's process: the ``processes`` groups (disabled nodes left out, empty
     groups dropped), then one process per unlisted node, named after it."""
@@ -359,12 +364,7 @@ def _resolve_processes(groups: Any, nodes: Mapping[str, Mapping]) -> dict[str, l
     out: dict[str, list[str]] = {}
     for process, members in groups.items():
         where = f"processes.{process}"
-        try:
-            keys.check_name("process name", process)
-        except ValueError as error:
-            raise ConfigError(f"{where}: {error}") from None
-        if process in RESERVED_NAMES:
-            raise ConfigError(f"{where}: the name {process!r} is reserved by the runtime")
+        _check_name("process name", process, where)
         if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
             raise ConfigError(f"{where}: expected a list of node names, got {members!r}")
         for member in members:
