@@ -430,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_sim)
 
-    p = sub.add_parser("up", help="run the stack as one process per node over Zenoh")
+    p = sub.add_parser("up", help="run the stack as processes over Zenoh (its processes: groups)")
     stack_args(p)
     run_args(p)
     p.add_argument("--clock", help="lockstep | realtime | warp=N (default: the config's)")

@@ -1,4 +1,4 @@
-"""Garbage on every input of a live AUV stack (real time, one process per node): the nodes keep
+"""Garbage on every input of a live AUV stack (real time, its process groups): the nodes keep
 their rate, count every bad payload by topic and reason, and thrusters/cmd stays finite.
 
 A bare Zenoh client publishes, on every input topic of every node, rounds of payloads that are
