@@ -160,11 +160,11 @@ class Lockstep:
         self.step_timeout = stack.config["clock"]["step_timeout"]
         self._own = keys.progress(host.vehicle, host.name)
         self._pub = transport.reliable_publisher(host.session, self._own)
-        process_of = stack.process_of()
-        self._subs = [
-            host.session.declare_subscriber(keys.progress(host.vehicle, p), self._on_marker)
-            for p in sorted({process_of[n] for n in self.remote})
-        ]
+        self._sub = (  # every process's: a marker names its nodes, wherever they run
+            host.session.declare_subscriber(keys.progresses(host.vehicle), self._on_marker)
+            if self.remote
+            else None
+        )
         host.on_stop.append(self._wake)
 
     def _on_marker(self, sample: zenoh.Sample) -> None:
