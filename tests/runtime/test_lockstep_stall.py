@@ -1,0 +1,37 @@
+"""Lockstep without a clock still names the node that stalls a run: a node process frozen in the
+middle of a run (SIGSTOP, its Zenoh session too, under a lease long enough that its token stays)
+ends the run after ``clock.step_timeout`` with the node's name, and nothing is left behind."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+from hil_testkit import DEMO, LiveHil, gone, listen, node_pid, raw_client, wait_for_sample
+
+from runtime.executors import EXIT_RUNTIME
+
+pytestmark = pytest.mark.slow
+
+
+def test_a_frozen_node_is_named_after_the_step_timeout(tmp_path, port):
+    up = LiveHil(
+        "up", str(DEMO), "--clock", "lockstep", "--duration", "3000", "--no-record",
+        "--set", "nodes.sink.stop_after=5000", "--set", "zenoh.lease_ms=60000",
+        "--set", "clock.step_timeout=2", *listen(port), cwd=tmp_path,
+    )  # fmt: skip
+    frozen = None
+    try:
+        with raw_client(port) as session:
+            assert wait_for_sample(session, "hil/demo/signal/filtered", timeout=30) is not None
+        frozen = node_pid(up.popen.pid, "filter")
+        assert frozen is not None, up.text()
+        os.kill(frozen, signal.SIGSTOP)
+        code = up.wait(timeout=60)
+    finally:
+        up.kill()
+    assert code == EXIT_RUNTIME, up.text()
+    found = up.first_line("no step from ['filter'] within 2 s")
+    assert found is not None, up.text()
+    assert gone(frozen), frozen
