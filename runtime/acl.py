@@ -68,9 +68,14 @@ def node_puts(vehicle: str, graph: Graph, name: str) -> list[str]:
     return [keys.data(vehicle, topic) for topic in dict.fromkeys(topics)]
 
 
-def node_plumbing(vehicle: str, name: str) -> list[str]:
-    """The plumbing keys node ``name`` puts: its acknowledgements and its stop requests."""
-    return [keys.ack(vehicle, name), keys.stop_request(vehicle, name)]
+def process_plumbing(vehicle: str, process: str) -> list[str]:
+    """The plumbing keys process ``process`` puts: its lockstep progress, its final
+    acknowledgement and its stop requests."""
+    return [
+        keys.progress(vehicle, process),
+        keys.ack(vehicle, process),
+        keys.stop_request(vehicle, process),
+    ]
 
 
 def operator_puts(vehicle: str, graph: Graph) -> list[str]:
@@ -99,9 +104,10 @@ def graph_grants(
         unknown = [n for n in names if n not in graph]
         if unknown:
             raise ValueError(f"processes.{process}: no node {unknown[0]!r} in the stack")
-        puts = [k for n in names for k in [*node_puts(v, graph, n), *node_plumbing(v, n)]]
+        puts = [k for n in names for k in node_puts(v, graph, n)]
+        puts += process_plumbing(v, process)
         out.append(Grant(process, "put", ("put",), tuple(dict.fromkeys(puts))))
-        tokens = dict.fromkeys(keys.node_token(v, n) for n in [process, *names])
+        tokens = dict.fromkeys(keys.node_token(v, n) for n in names)
         out.append(Grant(process, "alive", ("liveliness_token",), tuple(tokens)))
     out.append(Grant(RECORDER, "put", ("put",), (keys.ack(v, RECORDER),)))
     out.append(Grant(RECORDER, "alive", ("liveliness_token",), (keys.node_token(v, RECORDER),)))
@@ -113,8 +119,9 @@ def graph_grants(
 
 
 def grants(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -> list[Grant]:
-    """Every identity's ingress grants in ``stack`` (``graph_grants`` of its graph)."""
-    return graph_grants(stack.vehicle, stack.graph(), processes)
+    """Every identity's ingress grants in ``stack`` (``graph_grants`` of its graph), placed as
+    ``processes`` says (default: the stack's own ``processes``)."""
+    return graph_grants(stack.vehicle, stack.graph(), processes or stack.processes())
 
 
 def _everyone(vehicle: str) -> list[dict]:
@@ -154,8 +161,8 @@ def _everyone(vehicle: str) -> list[dict]:
 def policy(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -> dict:
     """The router's ``access_control`` section for ``stack``: default deny, the graph's grants
     allowed. ``processes`` maps each process (the identity it logs in as) to the nodes it hosts;
-    None: one process per node, named after it."""
-    return graph_policy(stack.vehicle, stack.graph(), processes)
+    None: the stack's own ``processes``."""
+    return graph_policy(stack.vehicle, stack.graph(), processes or stack.processes())
 
 
 def graph_policy(

@@ -86,29 +86,34 @@ def clock(vehicle: str, what: str) -> str:
     return f"{ROOT}/{vehicle}/@clock/{what}"
 
 
-def stop_request(vehicle: str, name: str) -> str:
-    """Where node ``name`` asks the orchestrator to end a real-time run (mission complete or
-    failed): one key per node, so that the access policy lets each node put only its own."""
-    return f"{ROOT}/{vehicle}/@clock/request/{name}"
+def stop_request(vehicle: str, process: str) -> str:
+    """Where process ``process`` asks the orchestrator to end a real-time run (mission complete
+    or failed): one key per process, so that the access policy lets each put only its own."""
+    return f"{ROOT}/{vehicle}/@clock/request/{process}"
 
 
 def stop_requests(vehicle: str) -> str:
-    """Key expression matching every node's stop requests."""
+    """Key expression matching every process's stop requests."""
     return f"{ROOT}/{vehicle}/@clock/request/*"
 
 
-def tick(vehicle: str, name: str) -> str:
-    """Lockstep ticks for node ``name``: only nodes due at a tick are sent it."""
-    return f"{ROOT}/{vehicle}/@clock/tick/{name}"
+def progress(vehicle: str, process: str) -> str:
+    """Lockstep progress of process ``process``: the run time its nodes have stepped through."""
+    return f"{ROOT}/{vehicle}/@clock/progress/{process}"
+
+
+def progresses(vehicle: str) -> str:
+    """Key expression matching every process's lockstep progress."""
+    return f"{ROOT}/{vehicle}/@clock/progress/*"
 
 
 def ack(vehicle: str, name: str) -> str:
-    """Lockstep acknowledgement of node ``name``."""
+    """Final acknowledgement of process ``name`` (or the recorder): what it published in all."""
     return f"{ROOT}/{vehicle}/@clock/ack/{name}"
 
 
 def acks(vehicle: str) -> str:
-    """Key expression matching every lockstep acknowledgement."""
+    """Key expression matching every final acknowledgement."""
     return f"{ROOT}/{vehicle}/@clock/ack/*"
 
 

@@ -1,22 +1,20 @@
-"""``hil up``: start one process per node (and the recorder), own the clock, watch health.
+"""``hil up``: start one process per ``processes:`` group (and the recorder), watch, stop, judge.
 
 The orchestrator opens the router-mode Zenoh session that every process connects to, answers
-the ``@clock/info`` query (mode, epoch, warp), waits for every node's liveliness token, then
-either drives lockstep ticks or lets real-time nodes run on their deadlines. It stops cleanly
-on Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies and its
-``on_failure`` policy says abort.
+the ``@clock/info`` query (mode, epoch, warp, end of the run), waits for every node's liveliness
+token, then starts the run: lockstep processes step on their own as their inputs arrive
+(``runtime/executors/lockstep.py``; the orchestrator only follows their progress markers for
+the status line, the end and a stall), real-time nodes on their deadlines. It stops cleanly on
+Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies and its
+``on_failure`` policy says abort. A process hosts one or more nodes: when it dies, each of its
+nodes is dead, and a restart starts the whole process again.
 
-Health: every node's liveliness token and process is watched. A death (process exit, or token
-gone) follows ``nodes.<name>.on_failure``: ``restart: 0`` (the default) ends the run as before;
-``restart: N`` restarts a node of this orchestrator up to N times, after ``backoff`` seconds,
-``factor`` times longer each time (at most ``backoff_max``); the new process rejoins the
-real-time schedule from the epoch. A node of another host (``--only`` on both sides) cannot be
-restarted from here: with ``restart: N`` its loss is tolerated N times and it is "back" when its
-token returns. In real time every death, restart and return is logged on stderr and published
-on ``health/nodes`` (``hil.NodeHealth``, also every ``HEALTH_PERIOD_S``), which the recorder
-keeps and the supervisor reads. Lockstep restarts nothing: a tick cannot complete without the
-dead node, so any death ends the run (and lockstep publishes no health topic, which keeps its
-stream equal to the in-process one).
+Rooms: the clock loops live in ``runtime/executors/`` (the orchestrator only starts the run and
+follows the lockstep progress markers), health and restarts in ``runtime/health.py`` (every
+death, restart and return is logged on stderr and, in real time, published on ``health/nodes``,
+which the recorder keeps and the supervisor reads; lockstep restarts nothing and publishes no
+health topic, which keeps its stream equal to the in-process one). The orchestrator composes
+them with placement (which processes to start), the fault queryable and satellites.
 
 Satellites: ``hil up --only NODES --connect PRIMARY`` owns neither clock nor run. It opens a
 router of its own on ``--listen`` (default: a free loopback port), linked router-to-router to
@@ -27,8 +25,8 @@ recorder only). It ends when its nodes have stopped (``@clock/stop`` from the pr
 ``SATELLITE_GRACE_S`` after the end of the run (``--duration``) if the primary is still out of
 reach then. Real time survives a partition: each side runs on, the thrusters' watchdog zeroes
 thrust, the primary counts the remote nodes "lost" against their ``on_failure`` policy and
-"back" when the link heals. Lockstep does not: a tick cannot complete across a cut link, and
-the run ends after ``clock.step_timeout``.
+"back" when the link heals. Lockstep does not: no process steps past what it has not heard
+from across a cut link, and the run ends after ``clock.step_timeout``.
 
 Faults: the ``@fault`` queryable takes ``hil fault`` requests, checks them against
 ``hil.FaultCommand`` and hands them to the node on ``faults/inject/<node>`` (recorded).
@@ -61,6 +59,8 @@ from runtime.executors import (
     EXIT_RUNTIME,
     RunResult,
 )
+from runtime.executors.lockstep import Frontier, parse_marker, watched_nodes
+from runtime.health import Health, NodeHealth
 from runtime.node import NS
 from runtime.process import query_info
 from runtime.recorder import RECORDER, Recorder
@@ -72,68 +72,12 @@ log = logging.getLogger("hil.up")
 START_MARGIN_S = 0.3
 """Real time: the epoch is set this far after every node is ready, so all start at t = 0."""
 
-HEALTH_PERIOD_S = 0.2
-"""Real time: ``health/nodes`` is published this often [s of wall time], and at every change."""
+WATCH_PERIOD_S = 0.05
+"""Lockstep: how often the orchestrator looks at the processes' progress [s of wall time]."""
 
 SATELLITE_GRACE_S = 10.0
 """A satellite whose primary is out of reach this long [s of run time] after the end of the
 run (``--duration``) stops its own nodes: nobody is left to say stop."""
-
-
-@dataclass
-class NodeHealth:
-    """What the orchestrator knows of one node: state, counters and its ``on_failure`` policy."""
-
-    name: str
-    local: bool
-    restart: int = 0
-    backoff: float = 1.0
-    factor: float = 2.0
-    backoff_max: float = 30.0
-    state: str = "starting"
-    alive: bool = False
-    deaths: int = 0
-    restarts: int = 0
-    since: float = 0.0
-    reason: str = ""
-    restart_at: float | None = None
-    """Monotonic time [s] at which a dead local node is started again."""
-
-    @classmethod
-    def of(cls, name: str, section: dict, local: bool) -> NodeHealth:
-        policy = section.get("on_failure") or {}
-        return cls(
-            name,
-            local,
-            restart=int(policy.get("restart", 0)),
-            backoff=float(policy.get("backoff", 1.0)),
-            factor=float(policy.get("factor", 2.0)),
-            backoff_max=float(policy.get("backoff_max", 30.0)),
-        )
-
-    @property
-    def policy(self) -> str:
-        if not self.restart:
-            return "abort"
-        return f"restart {self.restart}, backoff {self.backoff:g} s x {self.factor:g}"
-
-    def delay(self) -> float:
-        """Back-off before the next restart [s]."""
-        return min(self.backoff * self.factor**self.restarts, self.backoff_max)
-
-    def entry(self) -> dict:
-        """This node's entry in ``health/nodes``."""
-        return {
-            "name": self.name,
-            "state": self.state,
-            "alive": self.alive,
-            "local": self.local,
-            "deaths": self.deaths,
-            "restarts": self.restarts,
-            "policy": self.policy,
-            "since": self.since,
-            "reason": self.reason[:200],
-        }
 
 
 _SEQS = {"type": "object", "additionalProperties": True}
@@ -232,32 +176,48 @@ class Orchestrator:
             raise ConfigError(
                 f"--only: no node(s) {unknown} in {stack.name} (have {sorted(stack.nodes)})"
             )
+        self.processes = {
+            name: [n for n in members if n in self.local]
+            for name, members in stack.processes().items()
+            if any(n in self.local for n in members)
+        }
+        """The processes this orchestrator starts (``--only``: the listed nodes of each)."""
+        self.process_of = {n: name for name, members in self.processes.items() for n in members}
         self.expected = set(self.local) if self.satellite else set(stack.nodes)
         self.record = options.record
         if self.record is not None and not self.satellite:
             self.expected.add(RECORDER)
         self.recorder: Recorder | None = None
         """A satellite's in-process recorder (the primary's is a process of its own)."""
-        self.alive: set[str] = set()
-        self.deaths: list[tuple[str, float]] = []
-        self.tokens: queue.SimpleQueue = queue.SimpleQueue()
-        self.health = {
-            name: NodeHealth.of(name, stack.config["nodes"][name], name in self.local)
-            for name in (self.local if self.satellite else stack.nodes)
-        }
         self.registry = Registry(stack.schema_dirs())
         self.seq: dict[str, int] = {}
         self.faults: queue.SimpleQueue = queue.SimpleQueue()
-        self._health_pub: zenoh.Publisher | None = None
         self._inject_pubs: dict[str, zenoh.Publisher] = {}
         self.session: zenoh.Session | None = None
-        self._next_health = 0.0
-        self._argv: dict[str, list[str]] = {}
-        self.children: dict[str, Child] = {}
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
+        self.markers: dict[str, bytes] = {}
+        """Lockstep: the latest progress marker of each process (parsed by the watcher only)."""
+        self.marker_events: queue.SimpleQueue = queue.SimpleQueue()
+        """Lockstep: every marker that says done or stop, in arrival order."""
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.interrupted = threading.Event()
+        self._argv: dict[str, list[str]] = {}
+        self.children: dict[str, Child] = {}
         self.status = StatusBoard(list(stack.nodes), period=options.status_period)
+        self.health = Health(
+            {
+                name: NodeHealth.of(name, stack.config["nodes"][name], name in self.local)
+                for name in (self.local if self.satellite else stack.nodes)
+            },
+            mode=self.mode,
+            satellite=self.satellite,
+            processes=self.processes,
+            expected=self.expected,
+            children=self.children,
+            respawn=lambda process: self._spawn(process, self._argv[process]),
+            run_time=self._run_time,
+            status=self.status,
+        )
         epoch = options.epoch_ns
         if epoch is None:
             epoch = stack.config["clock"].get("epoch_ns", time.time_ns())
@@ -266,27 +226,17 @@ class Orchestrator:
             "warp": self.warp,
             "epoch_ns": int(epoch),
             "epoch_wall_ns": int(epoch),
-            "started": self.mode == "lockstep",
+            "started": False,
             "base_period_ns": stack.base_period_ns(),
         }
+        if options.duration:
+            self.info["end_ns"] = round(options.duration * NS)
         self.log_dir = options.log_dir or Path(
             str(self.record or Path(stack.config["record"]["dir"]) / f"{stack.name}-{os.getpid()}")
             + ".logs"
         )
 
     # --- Zenoh callbacks (transport threads) ---
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        name = keys.node_of_token(str(sample.key_expr))
-        if sample.kind == zenoh.SampleKind.PUT:
-            self.alive.add(name)
-            self.status.set_state(name, "alive")
-            self.tokens.put((name, True))
-        else:
-            self.alive.discard(name)
-            self.deaths.append((name, time.monotonic()))
-            self.status.set_state(name, "DEAD")
-            self.tokens.put((name, False))
-
     def _on_fault(self, query: zenoh.Query) -> None:
         """``hil fault``: check the request, queue it for the main loop, say what happened."""
         try:
@@ -320,15 +270,23 @@ class Orchestrator:
     def _on_ack(self, sample: zenoh.Sample) -> None:
         name = keys.node_of_token(str(sample.key_expr))
         ack = _plumbing(sample, _ACK, f"acknowledgement from {name}")
-        if ack is None or not (name == RECORDER or (name in self.stack.nodes and "seqs" in ack)):
+        known = name in self.stack.nodes or name in self.stack.processes()
+        if ack is None or not (name == RECORDER or (known and "seqs" in ack)):
             return
         self.acks.put((name, ack))
+
+    def _on_marker(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        if b'"done"' in data or b'"stop"' in data:
+            self.marker_events.put(data)  # never overwritten by a later marker (or garbage)
+        else:
+            self.markers[str(sample.key_expr)] = data
 
     def _on_request(self, sample: zenoh.Sample) -> None:
         name = keys.node_of_token(str(sample.key_expr))
         request = _plumbing(sample, _REQUEST, f"stop request from {name}")
-        if request is not None and name in self.stack.nodes:
-            self.requests.put({**request, "node": name})
+        if request is not None and request.get("node") in self.stack.processes().get(name, ()):
+            self.requests.put(request)
 
     def _on_info(self, query: zenoh.Query) -> None:
         query.reply(keys.clock(self.vehicle, "info"), json.dumps(self.info))
@@ -359,12 +317,15 @@ class Orchestrator:
         ep = ["--connect", ",".join(connect)]
         if self.record is not None and not self.satellite:  # a satellite records in-process
             self._spawn(RECORDER, ["record", str(stack_file), "--out", str(self.record), *ep])
-        for name in self.local:
-            self._argv[name] = ["node", name, "--config", str(stack_file), *ep]
+        for name, members in self.processes.items():
+            if members == [name]:
+                self._argv[name] = ["node", name, "--config", str(stack_file), *ep]
+            else:  # a group, or the listed nodes of one (--only)
+                extra = ["--set", f"processes.{name}={json.dumps(members)}"]
+                self._argv[name] = ["node", "--process", name, "--config", str(stack_file), *ep]
+                if members != self.stack.processes()[name]:
+                    self._argv[name] += extra
             self._spawn(name, self._argv[name])
-
-    def _exited(self) -> list[Child]:
-        return [c for c in self.children.values() if c.popen.poll() is not None]
 
     # --- health ---
     def _run_time(self) -> float:
@@ -373,107 +334,12 @@ class Orchestrator:
             return self.status.sim_time
         return max(0.0, (time.time_ns() - self.info["epoch_wall_ns"]) * self.warp / NS)
 
-    def _check_health(self) -> str | None:
-        """Follow every death with its node's policy; a reason to abort, or None."""
-        now = time.monotonic()
-        while True:
-            try:
-                name, up = self.tokens.get_nowait()
-            except queue.Empty:
-                break
-            reason = self._token(name, up)
-            if reason:
-                return reason
-        for child in self._exited():
-            h = self.health.get(child.name)
-            if h is None:  # the recorder
-                return f"{child.name} exited with code {child.popen.returncode}"
-            if h.state in ("dead", "failed"):
-                continue
-            if self.satellite and child.popen.returncode == 0:
-                h.state, h.reason = "dead", "stopped by the primary"
-                continue
-            if h.state not in ("dead", "failed"):
-                reason = self._died(h, f"exited with code {child.popen.returncode}")
-                if reason:
-                    return reason
-        for h in self.health.values():
-            if h.restart_at is not None and now >= h.restart_at:
-                h.restart_at = None
-                h.restarts += 1
-                self._set(h, "restarting", f"restart {h.restarts} of {h.restart}", "restarting")
-                log.warning("restarting %s (%d of %d)", h.name, h.restarts, h.restart)
-                self._spawn(h.name, self._argv[h.name])
-        return None
-
-    def _token(self, name: str, up: bool) -> str | None:
-        h = self.health.get(name)
-        if h is None:
-            if not up and name == RECORDER and RECORDER in self.expected:
-                return f"{name} lost (liveliness token gone)"
-            return None
-        h.alive = up
-        if up:
-            if h.state in ("dead", "restarting"):
-                log.warning("%s is back (%s)", name, h.reason)
-                self._set(h, "alive", f"back after {h.deaths} death(s)", event="back")
-            elif h.state == "starting":
-                self._set(h, "alive", "ready", event="")
-            return None
-        if h.state != "alive":
-            return None  # already handled (its process exited first)
-        child = self.children.get(name)
-        if child is not None and child.popen.poll() is not None:
-            return self._died(h, f"exited with code {child.popen.returncode}")
-        return self._died(h, "lost (liveliness token gone)")
-
-    def _died(self, h: NodeHealth, reason: str) -> str | None:
-        """Log a death and restart, tolerate or give up by the policy; a reason to abort."""
-        h.deaths += 1
-        h.alive = False
-        t = self._run_time()
-        log.error("%s died at t = %.3f s: %s (policy: %s)", h.name, t, reason, h.policy)
-        if not h.restart:
-            self._set(h, "failed", reason, event="failed")
-            return f"{h.name} {reason}"
-        if self.mode == "lockstep":
-            self._set(h, "failed", reason, event="failed")
-            return f"{h.name} {reason} (lockstep cannot restart a node: the tick needs it)"
-        if h.local:
-            if h.restarts >= h.restart:
-                self._set(h, "failed", reason, event="failed")
-                return f"{h.name} {reason}; gave up after {h.restarts} restart(s)"
-            child = self.children.get(h.name)
-            if child is not None and child.popen.poll() is None:
-                child.popen.kill()  # its token is gone but it runs: hung or cut off
-                child.popen.wait()
-            h.restart_at = time.monotonic() + h.delay()
-            log.warning("%s: restart %d of %d in %.2f s", h.name, h.restarts + 1, h.restart,
-                        h.delay())  # fmt: skip
-        elif h.deaths > h.restart:
-            self._set(h, "failed", reason, event="failed")
-            return f"{h.name} {reason}; lost more than {h.restart} time(s)"
-        self._set(h, "dead", reason, event="died" if h.local else "lost")
-        return None
-
-    def _set(self, h: NodeHealth, state: str, reason: str, event: str | None = None) -> None:
-        h.state, h.reason, h.since = state, reason, self._run_time()
-        self.status.set_state(h.name, state if state != "failed" else "DEAD")
-        if event is not None:
-            self._publish_health(event, h.name, reason)
-
-    def _publish_health(self, event: str = "", node: str = "", reason: str = "") -> None:
-        """``health/nodes`` (real time only), stamped with the run time."""
-        if self._health_pub is None or self.mode == "lockstep" or not self.info["started"]:
-            return
-        payload = {
-            "nodes": [h.entry() for h in self.health.values()],
-            "event": event,
-            "node": node,
-            "reason": reason[:200],
-        }
-        self._put(self._health_pub, keys.HEALTH, "hil.NodeHealth", payload)
-        self._next_health = time.monotonic() + HEALTH_PERIOD_S
+    def _publish_health(self, pub: zenoh.Publisher, payload: dict) -> bool:
+        """``health/nodes`` (real time, once started), stamped with the run time."""
+        if not self.info["started"]:
+            return False
+        self._put(pub, keys.HEALTH, "hil.NodeHealth", payload)
+        return True
 
     def _put(self, pub: zenoh.Publisher, topic: str, type_name: str, payload: dict) -> None:
         seq = self.seq.get(topic, 0)
@@ -496,84 +362,79 @@ class Orchestrator:
                 self._inject_pubs[topic] = pub
             log.warning("fault request for %s: %s", node, json.dumps(fault, sort_keys=True))
             self._put(pub, topic, "hil.FaultCommand", {"node": node, "fault": fault})
-        if time.monotonic() >= self._next_health:
-            self._publish_health()
+        if time.monotonic() >= self.health.next_publish:
+            self.health.publish()
 
     def _wait_ready(self) -> str | None:
         deadline = time.monotonic() + self.stack.config["clock"]["start_timeout"]
         while time.monotonic() < deadline and not self.interrupted.is_set():
-            if self.expected <= self.alive:
+            if self.expected <= self.health.alive:
                 return None
-            exited = self._exited()
+            exited = self.health.exited()
             if exited:
                 child = exited[0]
                 return f"{child.name} exited with code {child.popen.returncode} before it was ready"
             time.sleep(0.02)
-        missing = sorted(self.expected - self.alive)
+        missing = sorted(self.expected - self.health.alive)
         return (
             "interrupted" if self.interrupted.is_set() else f"not ready within timeout: {missing}"
         )
 
     # --- clocks ---
-    def _lockstep(self, session: zenoh.Session) -> tuple[int, str, float]:
+    def _lockstep(self) -> tuple[int, str, float]:
+        """Start the data-driven lockstep and follow the progress markers until every process
+        is done (duration or a stop request), a node dies, or nobody progresses any more."""
         stack = self.stack
+        frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
         periods = {name: node.period_ns for name, node in stack.nodes.items()}
-        base = stack.base_period_ns()
-        end_ns = round(self.options.duration * NS) if self.options.duration else None
         step_timeout = stack.config["clock"]["step_timeout"]
-        ticks = {
-            name: transport.reliable_publisher(session, keys.tick(self.vehicle, name))
-            for name in stack.nodes
-        }
-        expect: dict[str, int] = {}
-        k = 0
-        t = 0
+        watched = watched_nodes(stack)
+        self.info["started"] = True
+        self.expect = frontier.seqs
+        last_news = time.monotonic()
+        seen: dict[str, bytes] = {}
         while True:
-            t = k * base
-            if end_ns is not None and t >= end_ns:
-                return EXIT_OK, f"duration {self.options.duration:g} s reached", t / NS
+            time.sleep(WATCH_PERIOD_S)
+            news = [d for k, d in list(self.markers.items()) if seen.get(k) is not d]
+            seen.update(self.markers)
+            while not self.marker_events.empty():
+                news.append(self.marker_events.get())
+            for data in news:
+                last_news = time.monotonic()
+                marker = parse_marker(data)
+                if marker is None:
+                    log.warning("dropped a malformed progress marker: %r", data[:80])
+                else:
+                    frontier.update(marker)
+            t = max(0, min(frontier.through[n] for n in watched)) / NS if watched else 0.0
+            self.status.sim_time = t
+            if frontier.done >= set(stack.nodes):
+                stop = frontier.stop
+                if stop is not None:
+                    code = EXIT_OK if stop.ok else EXIT_MISSION_FAILED
+                    return code, stop.reason, stop.t_ns / NS
+                end = self.info.get("end_ns", 0) / NS
+                return EXIT_OK, f"duration {self.options.duration:g} s reached", end
             if self.interrupted.is_set():
-                return EXIT_INTERRUPTED, "interrupted", t / NS
-            due = {name for name, p in periods.items() if t % p == 0}
-            k += 1
-            if not due:
-                continue
+                return EXIT_INTERRUPTED, "interrupted", t
+            reason = self.health.check()
+            if reason:
+                return EXIT_RUNTIME, reason, t
             if not self.faults.empty():
                 self._serve()
-            tick = json.dumps({"k": k, "t": t, "expect": expect}, separators=(",", ":"))
-            for name in due:
-                ticks[name].put(tick)
-            self.status.sim_time = t / NS
-            stop = None
-            waited = 0.0
-            while due:
-                try:
-                    name, data = self.acks.get(timeout=0.25)
-                except queue.Empty:
-                    waited += 0.25
-                    reason = self._check_health()
-                    if reason:
-                        return EXIT_RUNTIME, reason, t / NS
-                    if self.interrupted.is_set():
-                        return EXIT_INTERRUPTED, "interrupted", t / NS
-                    if waited > step_timeout:
-                        return (
-                            EXIT_RUNTIME,
-                            f"tick {k}: no acknowledgement from {sorted(due)}",
-                            t / NS,
-                        )
-                    continue
-                ack = data
-                if ack.get("final"):
-                    continue
-                due.discard(name)
-                expect.update(ack["seqs"])
-                if "stop" in ack and stop is None:
-                    stop = ack["stop"]
-            self.expect = expect
-            if stop is not None:
-                ok, reason = stop
-                return (EXIT_OK if ok else EXIT_MISSION_FAILED), reason, t / NS
+            if time.monotonic() - last_news > step_timeout:
+                waiting = {
+                    n: frontier.through[n] - frontier.through[n] % periods[n] + periods[n]
+                    for n in stack.nodes
+                    if n not in frontier.done and (n in watched or watched <= frontier.done)
+                }
+                due = min(waiting.values(), default=0)
+                late = sorted(n for n, next_t in waiting.items() if next_t == due)
+                return (
+                    EXIT_RUNTIME,
+                    f"t = {due / NS:g} s: no step from {late} within {step_timeout:g} s",
+                    t,
+                )
 
     def _realtime(self) -> tuple[int, str, float]:
         epoch = time.time_ns() + int(START_MARGIN_S * NS)
@@ -587,7 +448,7 @@ class Orchestrator:
                 return EXIT_OK, f"duration {duration:g} s reached", t
             if self.interrupted.is_set():
                 return EXIT_INTERRUPTED, "interrupted", t
-            reason = self._check_health()
+            reason = self.health.check()
             if reason:
                 return EXIT_RUNTIME, reason, t
             self._serve()
@@ -615,7 +476,7 @@ class Orchestrator:
         )
         with session:
             live = session.liveliness().declare_subscriber(
-                keys.node_tokens(self.vehicle), self._on_token, history=True
+                keys.node_tokens(self.vehicle), self.health.on_token, history=True
             )
             subs = [
                 live,
@@ -624,6 +485,10 @@ class Orchestrator:
                 session.declare_subscriber(keys.data(self.vehicle, "stats/*"), self._on_stats),
             ]
             self.session = session
+            if self.mode == "lockstep" and not self.satellite:
+                subs.append(
+                    session.declare_subscriber(keys.progresses(self.vehicle), self._on_marker)
+                )
             if not self.satellite:
                 subs.append(
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)
@@ -631,9 +496,10 @@ class Orchestrator:
                 subs.append(
                     session.declare_queryable(keys.fault_request(self.vehicle), self._on_fault)
                 )
-                self._health_pub = transport.reliable_publisher(
+                health_pub = transport.reliable_publisher(
                     session, keys.data(self.vehicle, keys.HEALTH)
                 )
+                self.health.sink = lambda payload: self._publish_health(health_pub, payload)
             attached = [hook(session, self.vehicle) for hook in self.options.session_hooks]
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))
             finish_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "finish"))
@@ -647,7 +513,7 @@ class Orchestrator:
                 elif self.satellite:
                     code, reason, t_end = self._satellite(session)
                 elif self.mode == "lockstep":
-                    code, reason, t_end = self._lockstep(session)
+                    code, reason, t_end = self._lockstep()
                 else:
                     code, reason, t_end = self._realtime()
                 if code == EXIT_INTERRUPTED:
@@ -686,14 +552,14 @@ class Orchestrator:
             t = self.status.sim_time = self._run_time()
             if self.interrupted.is_set():
                 return EXIT_INTERRUPTED, "interrupted", t
-            exited = self._exited()
+            exited = self.health.exited()
             if exited and len(exited) == len(self.children):
                 return EXIT_OK, "the primary stopped the run", t
-            reason = self._check_health()
-            if reason and not self.alive:
+            reason = self.health.check()
+            if reason and not self.health.alive:
                 return EXIT_OK, "the primary stopped the run", t
             overdue = duration is not None and t > duration + SATELLITE_GRACE_S
-            if overdue and not remote & self.alive:
+            if overdue and not remote & self.health.alive:
                 for child in self.children.values():
                     if child.popen.poll() is None:
                         child.popen.terminate()  # a node stops cleanly on SIGTERM
@@ -710,9 +576,7 @@ class Orchestrator:
         if not self.satellite:
             stop_pub.put(b"{}")
         finals: dict[str, dict] = {}
-        nodes = {
-            n for n in self.local if n in self.children and self.children[n].popen.poll() is None
-        }
+        nodes = {n for n, c in self.children.items() if n != RECORDER and c.popen.poll() is None}
         deadline = time.monotonic() + 5.0
         while nodes - set(finals) and time.monotonic() < deadline:
             try:
