@@ -20,7 +20,10 @@ def test_a_process_group_puts_the_outputs_of_its_nodes_and_nothing_else():
     for node in groups["emulation"]:
         for topic in stack.nodes[node].outputs:
             assert acl.may_put(emulation, f"hil/sirene/{topic}"), topic
-        assert acl.may_put(emulation, f"hil/sirene/@clock/ack/{node}")
+        assert not acl.may_put(emulation, f"hil/sirene/@clock/ack/{node}")
+    for plumbing in ("progress", "ack", "request"):  # the process's own, not its nodes'
+        assert acl.may_put(emulation, f"hil/sirene/@clock/{plumbing}/emulation")
+        assert not acl.may_put(emulation, f"hil/sirene/@clock/{plumbing}/control")
     assert not acl.may_put(emulation, "hil/sirene/thrusters/cmd")
     assert not acl.may_put(emulation, "hil/sirene/nav/state")
     assert (
@@ -42,8 +45,11 @@ def test_hil_acl_prints_the_policy_a_run_would_use(tmp_path):
     shown = run_hil("acl", str(PROFILE), cwd=tmp_path)
     assert shown.returncode == 0, shown.stderr
     assert "generated from the graph" in shown.stdout
-    block = shown.stdout.split("visualizer   allow ingress put\n", 1)[1].split("visualizer", 1)[0]
-    assert "hil/sirene/viz/scene" in block and "nav/state" not in block
+    # the visualizer runs in the supervisor's process, which logs in and owns its outputs
+    block = shown.stdout.split("supervisor   allow ingress put\n", 1)[1]
+    block = block.split("\nsupervisor   allow", 1)[0]
+    assert "hil/sirene/viz/scene" in block and "hil/sirene/mission/target" in block
+    assert "nav/state" not in block and "visualizer   allow" not in shown.stdout
     as_json = run_hil("acl", str(PROFILE), "--json", cwd=tmp_path)
     policy = json.loads(as_json.stdout.split("\n", 1)[1])
     assert policy == acl.policy(load(PROFILE))

@@ -1,12 +1,14 @@
 """Attackers with valid credentials against a whole secure stack (real router, real TLS).
 
-While ``hil up --clock lockstep`` runs the secure profile, every node identity (and the
-operator's) logs in a second time and, over and over, puts every data topic it does not own (a
-well-formed ``nav/state`` at x = y = 4321 m among them, the forged-navigation attack), forged
-lockstep ticks and acknowledgements of the other nodes, ``@clock/stop`` and ``finish``, and
-holds another node's liveliness token. The router must drop all of it: the MCAP holds no forged
-message, and every data topic is bit-identical to the unattacked reference (``hil sim``, which
-executor 2 matches message for message), so neither the thrust nor the lockstep barrier moved.
+While ``hil up --clock lockstep`` runs the secure profile, every identity of the dictionary but
+the recorder (each process, each node hosted inside a group, the operator) logs in a second time
+and, over and over, puts every data topic it does not own (a well-formed ``nav/state`` at
+x = y = 4321 m among them, the forged-navigation attack, also from ``visualizer``), forged
+lockstep progress markers, acknowledgements and stop requests of the other processes,
+``@clock/stop`` and ``finish``, and holds another node's liveliness token. The router must drop
+all of it: the MCAP holds no forged message, and every data topic is bit-identical to the
+unattacked reference (``hil sim``, which executor 2 matches message for message), so neither
+the thrust nor the lockstep progress moved.
 """
 
 from __future__ import annotations
@@ -42,9 +44,12 @@ def forged_nav_state(seq: int) -> bytes:
 
 
 def forgeries(stack, user: str) -> dict[str, bytes]:
-    """Every key ``user`` does not own, with the payload an attacker would put there."""
+    """Every key ``user`` (a process, or the operator) does not own, with the payload an
+    attacker would put there."""
     v = stack.vehicle
-    owned = {t for t, owner in stack.publisher_of().items() if owner == user}
+    processes = stack.processes()
+    mine = processes.get(user, [])
+    owned = {t for t, owner in stack.publisher_of().items() if owner in mine}
     topics = [
         *stack.publisher_of(),
         *(keys.stats(n) for n in stack.nodes),
@@ -54,13 +59,22 @@ def forgeries(stack, user: str) -> dict[str, bytes]:
         "safety/estop",
     ]
     marker = json.dumps({"forged_by": user}).encode()
-    out = {keys.data(v, t): marker for t in topics if t not in owned and t != keys.stats(user)}
-    if user != "navigation":
+    out = {
+        keys.data(v, t): marker
+        for t in topics
+        if t not in owned and t not in {keys.stats(n) for n in mine}
+    }
+    if "navigation" not in mine:
         out[keys.data(v, "nav/state")] = forged_nav_state(0)
-    for other in stack.nodes:
-        if other != user:
-            out[keys.tick(v, other)] = json.dumps({"k": 7, "t": 140_000_000, "expect": {}}).encode()
+    for other, nodes in processes.items():
+        if other != user:  # a marker far ahead, and one that ends the run
+            ahead = {"t": 10**12, "nodes": nodes, "seqs": {}}
+            stop = {"node": nodes[0], "ok": True, "reason": "forged"}
+            out[keys.progress(v, other)] = json.dumps({**ahead, "stop": stop}).encode()
             out[keys.ack(v, other)] = json.dumps({"k": 7, "seqs": {}, "final": True}).encode()
+            out[keys.stop_request(v, other)] = json.dumps(
+                {"node": nodes[0], "ok": True, "reason": "forged"}
+            ).encode()
     out[keys.ack(v, "recorder")] = json.dumps({"messages": 0}).encode()
     out[keys.clock(v, "stop")] = b"{}"
     out[keys.clock(v, "finish")] = json.dumps({"expect": {}, "timeout": 0.1}).encode()
@@ -72,7 +86,7 @@ def attack(port: int, secrets, stack, user: str, done: threading.Event, sent: di
     pw = secrets.passwords[user]
     with secure_client_retrying(port, secrets.ca, user, pw) as session:
         pubs = {key: session.declare_publisher(key) for key in forgeries(stack, user)}
-        victim = "controller" if user != "controller" else "supervisor"
+        victim = "controller" if user != "controller" else "supervisor"  # another's token
         token = session.liveliness().declare_token(keys.node_token(stack.vehicle, victim))
         payloads = forgeries(stack, user)
         while not done.wait(0.02):
@@ -100,7 +114,7 @@ def test_forged_data_and_plumbing_from_every_node_identity_change_nothing(
     )  # fmt: skip
     done = threading.Event()
     sent: dict[str, int] = {}
-    users = [u for u in IDENTITIES if u in stack.nodes or u == acl.OPERATOR]
+    users = [u for u in IDENTITIES if u != acl.RECORDER]  # processes, nodes inside them, operator
     attackers = [
         threading.Thread(target=attack, args=(port, secrets_dir, stack, u, done, sent))
         for u in users

@@ -68,22 +68,27 @@ def test_the_profile_holds_paths_and_policy_but_no_secret():
     rules = router["access_control"]
     assert rules["enabled"] and rules["default_permission"] == "deny"
     assert router["transport"]["auth"]["usrpwd"]["dictionary_file"] == zsec["credentials"]
-    owners = stack.publisher_of()
+    processes = stack.processes()  # a process logs in: its nodes' outputs are its own
+    owners = {t: stack.process_of()[n] for t, n in stack.publisher_of().items()}
     for user in IDENTITIES:
         allowed = acl.allowed_puts(rules, user)
-        owned = {t for t, owner in owners.items() if owner == user} | (
-            {f"stats/{user}"} if user in stack.nodes else set()
-        )
+        owned = {t for t, owner in owners.items() if owner == user} | {
+            f"stats/{n}" for n in processes.get(user, ())
+        }
         data = {k.removeprefix("hil/sirene/") for k in allowed if "@" not in k}
         assert data == owned, user  # exactly its own outputs and statistics...
         plumbing = {k for k in allowed if "@" in k}
-        if user in stack.nodes or user == "recorder":
+        if user in processes or user == "recorder":
             assert f"hil/sirene/@clock/ack/{user}" in plumbing  # ...and its own acknowledgement
-        assert not [k for k in plumbing if "/tick" in k or k.endswith(("/stop", "/finish"))]
+        assert not [k for k in plumbing if k.endswith(("/stop", "/finish"))]
+        assert not [k for k in plumbing if "/progress/" in k and not k.endswith(f"/{user}")]
+    assert "visualizer" not in processes  # it runs in the supervisor's process: no login
+    assert acl.allowed_puts(rules, "visualizer") == []
     assert acl.allowed_puts(rules, "controller") == [
         "hil/sirene/thrusters/cmd",
         "hil/sirene/control/debug",
         "hil/sirene/stats/controller",
+        "hil/sirene/@clock/progress/controller",
         "hil/sirene/@clock/ack/controller",
         "hil/sirene/@clock/request/controller",
     ]
@@ -130,14 +135,18 @@ def test_each_identity_puts_only_what_it_owns(secrets_dir, port):
     stack = secure_stack(secrets_dir, port)
     zsec = stack.config["zenoh"]
     ca, pw = secrets_dir.ca, secrets_dir.passwords
-    owners = {f"hil/sirene/{topic}": node for topic, node in stack.publisher_of().items()}
+    process_of = stack.process_of()
+    owners = {f"hil/sirene/{t}": process_of[n] for t, n in stack.publisher_of().items()}
     owners["hil/sirene/stats/controller"] = "controller"
+    owners["hil/sirene/stats/sensors"] = "plant"
     owners["hil/sirene/@clock/ack/controller"] = "controller"
+    owners["hil/sirene/@clock/progress/plant"] = "plant"
     owners["hil/sirene/@clock/request/supervisor"] = "supervisor"
     probes = [CMD, TARGET, "hil/sirene/nav/state", "hil/sirene/sensors/position",
-              "hil/sirene/stats/controller", "hil/sirene/health/nodes",
-              "hil/sirene/@clock/ack/controller", "hil/sirene/@clock/request/supervisor",
-              "hil/sirene/@clock/tick/controller", "hil/sirene/@clock/stop"]  # fmt: skip
+              "hil/sirene/viz/scene", "hil/sirene/stats/controller", "hil/sirene/stats/sensors",
+              "hil/sirene/health/nodes", "hil/sirene/@clock/ack/controller",
+              "hil/sirene/@clock/progress/plant", "hil/sirene/@clock/request/supervisor",
+              "hil/sirene/@clock/stop"]  # fmt: skip
     with transport.router(zsec, access_control=acl.for_run(stack)[0]) as router:
         router_inbox = Inbox(router, "hil/**")
         router_plumbing = Inbox(router, "hil/sirene/@clock/**")
@@ -155,7 +164,7 @@ def test_each_identity_puts_only_what_it_owns(secrets_dir, port):
                                     (router_plumbing, True)):  # fmt: skip
                 for key in [k for k in probes if ("/@" in k) == plumbing]:
                     heard = [json.loads(p)["from"] for p in inbox.payloads(key)]
-                    owner = owners.get(key)  # health, ticks, stop: the orchestrator's alone
+                    owner = owners.get(key)  # health, stop: the orchestrator's alone
                     assert heard == ([owner] if owner else []), key
         finally:
             for session in sessions.values():
@@ -193,7 +202,8 @@ def test_a_hand_written_policy_wins_and_is_warned_of_what_the_graph_does_not_gra
     router = transport.session_config(stack.config["zenoh"], "router", listen=["tls/[::1]:1"])
     assert router["access_control"] == written
     flagged = {w.split(" lets ")[1].split(" put on ")[0] for w in warnings}
-    assert flagged == set(IDENTITIES) - {"navigation"}, warnings  # nav/state is navigation's
+    logins = {*stack.processes(), "recorder", "operator"}  # the identities a run has
+    assert flagged == logins - {"navigation"}, warnings  # nav/state is navigation's
     assert all("hil/*/nav/state" in w for w in warnings)  # the controller's command is its own
 
 
