@@ -14,6 +14,21 @@ from runtime.node import Node, NodeSpec
 
 _DEFAULTS = ctl.Gains()
 
+DEBUG_FIELDS = (
+    "e",
+    "beta",
+    "z1",
+    "z2",
+    "alpha1",
+    "alpha2",
+    "alpha1_dot",
+    "alpha2a_dot",
+    "x_d",
+    "y_d",
+    "gamma",
+)
+"""The law's intermediate values in ``control/debug``, in their order there (zero in failsafe)."""
+
 GAINS_SCHEMA = {
     "type": "object",
     "default": {},
@@ -108,31 +123,37 @@ class Controller(Node):
         }
 
     def _debug(self, out: ctl.ControlOutput | None, mode: str) -> dict:
-        names = (
-            "e",
-            "beta",
-            "z1",
-            "z2",
-            "alpha1",
-            "alpha2",
-            "alpha1_dot",
-            "alpha2a_dot",
-            "x_d",
-            "y_d",
-            "gamma",
-        )
-        values = {n: (getattr(out, n) if out is not None else 0.0) for n in names}
-        return {**values, "theta_hat": list(self.state.theta_hat), "mode": mode}
+        theta_hat = list(self.state.theta_hat)
+        if out is None:
+            values = dict.fromkeys(DEBUG_FIELDS, 0.0)
+            return {**values, "theta_hat": theta_hat, "mode": mode}
+        return {
+            "e": out.e,
+            "beta": out.beta,
+            "z1": out.z1,
+            "z2": out.z2,
+            "alpha1": out.alpha1,
+            "alpha2": out.alpha2,
+            "alpha1_dot": out.alpha1_dot,
+            "alpha2a_dot": out.alpha2a_dot,
+            "x_d": out.x_d,
+            "y_d": out.y_d,
+            "gamma": out.gamma,
+            "theta_hat": theta_hat,
+            "mode": mode,
+        }
 
     def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
         nav, cur, target = inputs["nav/state"], inputs["nav/current"], inputs["mission/target"]
-        stale = self.params["stale"]
         if nav is None or cur is None or target is None:
             return self._zero("failsafe")
-        if any(t - self.stamp_time(m) > stale for m in (nav, cur)) or target["mode"] == "hold":
-            return self._zero("hold" if target["mode"] == "hold" else "failsafe")
-        if target["U_d"] != self.gains.U_d:
-            self.gains = dataclasses.replace(self.gains, U_d=target["U_d"])
+        stale = self.params["stale"]
+        mode = target["mode"]
+        if t - self.stamp_time(nav) > stale or t - self.stamp_time(cur) > stale or mode == "hold":
+            return self._zero("hold" if mode == "hold" else "failsafe")
+        gains = self.gains
+        if target["U_d"] != gains.U_d:
+            gains = self.gains = dataclasses.replace(gains, U_d=target["U_d"])
         nav_in = ctl.NavInput(
             nav["x"],
             nav["y"],
@@ -147,17 +168,15 @@ class Controller(Node):
             cur["phi_c"],
         )
         px, py = target["p_sigma"]
-        out = ctl.control(
-            nav_in, ctl.Target(px, py, target["mode"] == "positioning"), self.state, self.gains
-        )
+        out = ctl.control(nav_in, ctl.Target(px, py, mode == "positioning"), self.state, gains)
         if not (math.isfinite(out.tau_u) and math.isfinite(out.tau_r)):
             return self._zero("failsafe")
-        self.state = ctl.update(self.state, out.Q, 1.0 / self.rate, self.gains)
-        F_l, F_r = (
-            thr.saturate(F, self.thruster)[0]
-            for F in thr.allocate(out.tau_u, out.tau_r, self.thruster)
-        )
-        tau_u, tau_r = thr.forces_to_tau(F_l, F_r, self.thruster)
+        self.state = ctl.update(self.state, out.Q, 1.0 / self.rate, gains)
+        thruster = self.thruster
+        F_l, F_r = thr.allocate(out.tau_u, out.tau_r, thruster)
+        F_l = thr.saturate(F_l, thruster)[0]
+        F_r = thr.saturate(F_r, thruster)[0]
+        tau_u, tau_r = thr.forces_to_tau(F_l, F_r, thruster)
         return {
             "thrusters/cmd": {
                 "tau_u": tau_u,
@@ -165,7 +184,7 @@ class Controller(Node):
                 "thrust": [F_l, F_r],
                 "failsafe": False,
             },
-            "control/debug": self._debug(out, target["mode"]),
+            "control/debug": self._debug(out, mode),
         }
 
     @classmethod

@@ -225,6 +225,8 @@ class FaultSet:
     def update(self, t: float) -> list[dict]:
         """Events since the last call: faults that started or ended by ``t``, refusals."""
         events, self._events = self._events, []
+        if not self.faults:
+            return events
         for i, fault in enumerate(self.faults):
             now = fault.active(t)
             if now and i not in self._active:
@@ -245,16 +247,34 @@ class FaultSet:
 
     def apply(self, t: float, channel: str, sample: Sample) -> Outcome:
         """The sample as the faults of ``channel`` leave it at time ``t``."""
-        state = self.channels.setdefault(channel, _Channel())
-        clean = tuple(float(v) for v in sample)
+        state = self.channels.get(channel)
+        if state is None:
+            state = self.channels[channel] = _Channel()
+        clean = tuple(map(float, sample))
+        active = self.active(t, channel) if self.faults else None
+        if not active:
+            state.last = clean
+            return clean
         out: Outcome = clean
-        active = self.active(t, channel)
         for i, fault in active:
             if not isinstance(out, tuple):
                 break
             out = self._one(i, fault, t, state, out)
         if not any(f.type == "stuck" for _, f in active):
             state.last = clean
+        return out
+
+    def note(self, channels: Iterable[str], values: Iterable[float]) -> list[float]:
+        """``apply`` for one-element samples of channels with no fault: each value as a float,
+        remembered as the channel's last clean one (what a later ``stuck`` holds)."""
+        out = []
+        for channel, value in zip(channels, values, strict=True):
+            state = self.channels.get(channel)
+            if state is None:
+                state = self.channels[channel] = _Channel()
+            value = float(value)
+            state.last = (value,)
+            out.append(value)
         return out
 
     def garbage(self, kind: str, fields: Iterable[str]) -> bytes:
@@ -334,6 +354,11 @@ class ThrusterFaults:
     def thrust(self, t: float, inputs: Mapping[str, Any], command: list[float]) -> list[float]:
         """Take a run-time request, log starts and ends, and return the faulty thrust."""
         request = inputs.get(self.inject_topic)
+        if request is None and not self.set.faults:  # nothing configured, nothing asked
+            self.events = self.set.update(t)
+            self.garbage = None
+            self.output = self.set.note(THRUSTERS, command)
+            return self.output
         if request is not None and request["seq"] > self.last_inject:
             self.last_inject = request["seq"]
             fault = request["fault"]
@@ -347,11 +372,11 @@ class ThrusterFaults:
 
     def publish(self, out: dict[str, Any]) -> dict[str, Any]:
         """Add this step's fault events to ``out``; garbage replaces ``thrusters/state``."""
-        from runtime.binding import Raw
-
         if self.events:
             out[self.events_topic] = {"events": self.events}
         if self.garbage is not None:
+            from runtime.binding import Raw
+
             out["thrusters/state"] = Raw(self.garbage)
         return out
 

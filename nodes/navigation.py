@@ -81,37 +81,44 @@ class Navigation(Node):
         self.phi_c = 0.0
 
     def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
-        pos, head, vel, gyro = (inputs[topic] for topic in SENSOR_TOPICS)
+        pos = inputs["sensors/position"]
+        head = inputs["sensors/heading"]
+        vel = inputs["sensors/velocity"]
+        gyro = inputs["sensors/gyro"]
         if pos is None or head is None or vel is None or gyro is None:
             return {}
-        stale, fix_timeout = self.params["stale"], self.params["fix_timeout"]
-        if t - self.stamp_time(pos) > fix_timeout or any(
-            t - self.stamp_time(m) > stale for m in (head, vel, gyro)
+        params = self.params
+        stale = params["stale"]
+        stamp_time = self.stamp_time
+        if (
+            t - stamp_time(pos) > params["fix_timeout"]
+            or t - stamp_time(head) > stale
+            or t - stamp_time(vel) > stale
+            or t - stamp_time(gyro) > stale
         ):
             return {}
         fix = pos["seq"] != self.fix_seq
         self.fix_seq = pos["seq"]
-        self.psi = unwrap(head["psi"], self.psi)
-        ob = self.observer.update(
-            pos["x"] if fix else None,
-            pos["y"] if fix else None,
-            vel["u_r"],
-            vel["v_r"],
-            head["psi"],
-            1.0 / self.rate,
+        psi = head["psi"]
+        self.psi = unwrap(psi, self.psi)
+        u_r, v_r = vel["u_r"], vel["v_r"]
+        dt = 1.0 / self.rate
+        observer = self.observer
+        current = observer.advance(
+            pos["x"] if fix else None, pos["y"] if fix else None, u_r, v_r, psi, dt
         )
-        vcx, vcy, vcx_dot, vcy_dot = self.smoother.update(ob, 1.0 / self.rate)
+        vcx, vcy, vcx_dot, vcy_dot = self.smoother.advance(*current, dt)
         out = {
             "nav/state": {
-                "x": ob.x_hat,
-                "y": ob.y_hat,
+                "x": observer.x_hat,
+                "y": observer.y_hat,
                 "psi": self.psi,
-                "u_r": vel["u_r"],
-                "v_r": vel["v_r"],
+                "u_r": u_r,
+                "v_r": v_r,
                 "r": gyro["r"],
             }
         }
-        if self.due(t, self.params["current_rate"]):
+        if self.due(t, params["current_rate"]):
             self.phi_c = phi_c(vcx, vcy, self.phi_c)
             out["nav/current"] = {
                 "vcx": vcx,
@@ -122,7 +129,7 @@ class Navigation(Node):
                 "vcy_dot": vcy_dot,
                 "V_c_dot": V_c_dot(vcx, vcy, vcx_dot, vcy_dot),
                 "phi_c_dot": phi_c_dot(vcx, vcy, vcx_dot, vcy_dot),
-                "x_tilde": ob.x_tilde,
-                "y_tilde": ob.y_tilde,
+                "x_tilde": observer.x_tilde,
+                "y_tilde": observer.y_tilde,
             }
         return out

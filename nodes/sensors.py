@@ -17,7 +17,7 @@ from nodes.faults import Fault, FaultSet, Garbage, faults_schema
 from nodes.math.noise import make_noise
 from runtime import keys
 from runtime.binding import Raw
-from runtime.node import Node, NodeSpec
+from runtime.node import NS, Node, NodeSpec, period_ns
 
 log = logging.getLogger("hil.sensors")
 
@@ -109,27 +109,30 @@ class Sensors(Node):
         self.faults.add(Fault.from_config(request, request["target"], "runtime"))
 
     def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict | Raw]:
-        self._inject(t, inputs.get(self.inject_topic))
+        command = inputs.get(self.inject_topic)
+        if command is not None:
+            self._inject(t, command)
         out: dict[str, dict | Raw] = {}
-        events = self.faults.update(t)
-        for event in events:
-            log.warning("%s: fault %s %s on %s at t = %.3f s", self.name, event["fault"],
-                        event["event"], event["target"], t)  # fmt: skip
+        faults = self.faults
+        events = faults.update(t)
         if events:
+            for event in events:
+                log.warning("%s: fault %s %s on %s at t = %.3f s", self.name, event["fault"],
+                            event["event"], event["target"], t)  # fmt: skip
             out[self.events_topic] = {"events": events}
         truth = inputs["truth/state"]
         if truth is None:
             return out
+        t_ns = round(t * NS)
         for name, topic, fields_, rate_hz, noise in self.channels:
-            if not self.due(t, rate_hz):
+            if t_ns % period_ns(rate_hz):
                 continue
-            clean = tuple(wrap(truth[k]) if k == "psi" else truth[k] for k in fields_)
-            sample = noise(clean)
+            sample = noise(tuple([wrap(truth[k]) if k == "psi" else truth[k] for k in fields_]))
             if sample is None:
                 continue
-            sample = self.faults.apply(t, name, sample)
-            if isinstance(sample, Garbage):
-                out[topic] = Raw(self.faults.garbage(sample.kind, fields_))
-            elif isinstance(sample, tuple):
+            sample = faults.apply(t, name, sample)
+            if isinstance(sample, tuple):
                 out[topic] = dict(zip(fields_, sample, strict=True))
+            elif isinstance(sample, Garbage):
+                out[topic] = Raw(faults.garbage(sample.kind, fields_))
         return out

@@ -205,12 +205,12 @@ class Thrusters(Node):
         """Clip to each thruster's limits, then limit the slew rate. A thruster is flagged
         saturated when its setpoint is at or beyond a limit (the controller already clips)."""
         out, saturated = [], []
-        for i, (F, (lo, hi)) in enumerate(zip(target, self.limits, strict=True)):
+        slew = self.slew_rate
+        step = 0.0 if slew is None else slew * self.dt
+        for F, (lo, hi), previous in zip(target, self.limits, self.command, strict=True):
             clipped = min(max(F, lo), hi)
             saturated.append(not lo < F < hi)
-            if self.slew_rate is not None:
-                step = self.slew_rate * self.dt
-                previous = self.command[i]
+            if slew is not None:
                 clipped = min(max(clipped, previous - step), previous + step)
             out.append(clipped)
         return out, saturated
@@ -234,56 +234,57 @@ class Thrusters(Node):
         if estop and self.armed:
             self._disarm(t, f"e-stop by {estop_msg['source'] or 'request'}")
         arm_msg = inputs.get("safety/arm")
-        if self._new(arm_msg):
+        if arm_msg is not None and self._new(arm_msg):
             self._arm_request(t, arm_msg, estop)
-        self._supervise(t, backend.read_telemetry())
+        if self.hardware:
+            self._supervise(t, backend.read_telemetry())
 
         cmd = inputs["thrusters/cmd"]
         stale = cmd is None or t - self.stamp_time(cmd) > self.watchdog
         if estop or not (self.armed and self.confirmed) or stale or cmd["failsafe"]:
             self.command, saturated = [0.0, 0.0], [False, False]
         else:
-            self.command, saturated = self._limit(list(cmd["thrust"]))
+            self.command, saturated = self._limit(cmd["thrust"])
         backend.set_thrust(t, self.faults.thrust(t, inputs, self.command))
         tel = backend.read_telemetry()
-        tau_u, tau_r = thr.forces_to_tau(tel.thrust[0], tel.thrust[1], self.thruster)
+        thrust = tel.thrust
+        tau_u, tau_r = thr.forces_to_tau(thrust[0], thrust[1], self.thruster)
         watchdog = bool(stale and cmd is not None)
         out = {
             "thrusters/state": {
-                "thrust": list(tel.thrust),
+                "thrust": list(thrust),
                 "tau_u": tau_u,
                 "tau_r": tau_r,
                 "saturated": saturated,
                 "watchdog": watchdog,
             }
         }
-        status = self._status(tel, estop, watchdog)
-        key = (
-            status["state"],
-            status["reason"],
-            status["device_armed"],
-            watchdog,
-            status["faults"],
-        )
+        state = self._state(estop)
+        key = (state, self.reason[:200], tel.armed, watchdog, tuple(tel.faults))
         if key != self.last_status or self.due(t, self.params["status_rate"]):
             self.last_status = key
+            status = self._status(tel, estop, watchdog, state)
             status["faults"] = list(status["faults"])
             out["bridge/status"] = status
         return self.faults.publish(out)
 
-    def _status(self, tel: BackendTelemetry, estop: bool, watchdog: bool) -> dict:
+    def _state(self, estop: bool) -> str:
+        """The ``bridge/status`` state: estop, disconnected, disarmed, arming or armed."""
         if estop:
-            state = "estop"
-        elif not self.connected:
-            state = "disconnected"
-        elif not self.armed:
-            state = "disarmed"
-        else:
-            state = "armed" if self.confirmed else "arming"
+            return "estop"
+        if not self.connected:
+            return "disconnected"
+        if not self.armed:
+            return "disarmed"
+        return "armed" if self.confirmed else "arming"
+
+    def _status(
+        self, tel: BackendTelemetry, estop: bool, watchdog: bool, state: str | None = None
+    ) -> dict:
         counters = tel.counters
         return {
             "backend": self.backend_name,
-            "state": state,
+            "state": self._state(estop) if state is None else state,
             "reason": self.reason[:200],
             "refusal": self.refusal[:200],
             "connected": self.connected,

@@ -547,7 +547,7 @@ def control(nav: NavInput, target: Target, state: ControllerState, gains: Gains)
 
 def theta_hat_dot(Q: tuple[float, ...], gains: Gains) -> tuple[float, ...]:
     """Adaptation law (28): Theta^_dot = Gamma Q with diagonal Gamma."""
-    return tuple(g * q for g, q in zip(gains.Gamma, Q, strict=True))
+    return tuple([g * q for g, q in zip(gains.Gamma, Q, strict=True)])
 
 
 def update(
@@ -560,6 +560,16 @@ def update(
     Theta~ term when the true Theta lies in the box).
     """
     rate = theta_hat_dot(Q, gains)
+    lo, hi = gains.theta_min, gains.theta_max
+    if lo is not None and hi is not None:
+        return ControllerState(
+            tuple(
+                [
+                    min(max(t + dt * d, t_lo), t_hi)
+                    for t, d, t_lo, t_hi in zip(state.theta_hat, rate, lo, hi, strict=True)
+                ]
+            )
+        )
     th = [t + dt * d for t, d in zip(state.theta_hat, rate, strict=True)]
     if gains.theta_min is not None:
         th = [max(t, lo) for t, lo in zip(th, gains.theta_min, strict=True)]

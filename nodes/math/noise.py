@@ -17,6 +17,39 @@ import numpy as np
 
 Sample = tuple[float, ...]
 
+BLOCK = 1024
+"""Draws taken from a generator at once: one numpy call per block instead of one per sample."""
+
+
+class Draws:
+    """The values of one distribution of ``rng``, drawn ``BLOCK`` at a time and handed out in
+    order: the same stream, value for value, as one call per sample (numpy fills an array by
+    drawing its elements one after another), at the cost of a list index."""
+
+    def __init__(self, draw: Callable[[int], np.ndarray]) -> None:
+        self.draw = draw
+        self.values: list[float] = []
+        self.next = 0
+
+    def take(self, n: int) -> list[float]:
+        """The next ``n`` values of the stream, as Python floats."""
+        i = self.next
+        j = i + n
+        if j > len(self.values):
+            self.values = self.values[i:] + self.draw(BLOCK).tolist()
+            i, j = 0, n
+        self.next = j
+        return self.values[i:j]
+
+    def one(self) -> float:
+        """The next value of the stream."""
+        i = self.next
+        if i >= len(self.values):
+            self.values = self.draw(BLOCK).tolist()
+            i = 0
+        self.next = i + 1
+        return self.values[i]
+
 
 class UniformFraction:
     """Zero-mean uniform noise of amplitude ``fraction`` |m| on each element m (Section 5)."""
@@ -26,12 +59,16 @@ class UniformFraction:
             raise ValueError(f"uniform: fraction must be >= 0, got {fraction}")
         self.fraction = float(fraction)
         self.rng = rng
+        self.draws = Draws(lambda n: rng.uniform(-1.0, 1.0, n))
 
     def __call__(self, sample: Sample) -> Sample:
         """Return m + U(-fraction |m|, +fraction |m|) for each element m."""
         f = self.fraction
-        w = self.rng.uniform(-1.0, 1.0, len(sample))
-        return tuple(m + f * abs(m) * float(k) for m, k in zip(sample, w, strict=True))
+        if len(sample) == 1:
+            (m,) = sample
+            return (m + f * abs(m) * self.draws.one(),)
+        w = self.draws.take(len(sample))
+        return tuple([m + f * abs(m) * k for m, k in zip(sample, w, strict=True)])
 
 
 class Gaussian:
@@ -42,11 +79,12 @@ class Gaussian:
             raise ValueError(f"gaussian: sigma must be >= 0, got {sigma}")
         self.sigma = float(sigma)
         self.rng = rng
+        self.draws = Draws(lambda n: rng.normal(0.0, self.sigma, n))
 
     def __call__(self, sample: Sample) -> Sample:
         """Return m + N(0, sigma^2) for each element m."""
-        w = self.rng.normal(0.0, self.sigma, len(sample))
-        return tuple(m + float(k) for m, k in zip(sample, w, strict=True))
+        w = self.draws.take(len(sample))
+        return tuple([m + k for m, k in zip(sample, w, strict=True)])
 
 
 class Bias:
@@ -68,10 +106,11 @@ class Dropout:
             raise ValueError(f"dropout: probability must be in [0, 1], got {p}")
         self.p = float(p)
         self.rng = rng
+        self.draws = Draws(rng.random)
 
     def __call__(self, sample: Sample | None) -> Sample | None:
         """Return ``None`` with probability p, else the sample unchanged."""
-        if sample is None or self.rng.random() < self.p:
+        if sample is None or self.draws.one() < self.p:
             return None
         return sample
 
@@ -121,7 +160,7 @@ class NoiseChain:
 
     def __call__(self, sample: Sample) -> Sample | None:
         """Apply each model in turn; the delay stage still sees lost samples (it keeps time)."""
-        out: Sample | None = tuple(float(m) for m in sample)
+        out: Sample | None = tuple(map(float, sample))
         for model in self.models:
             if out is None and not isinstance(model, Delay):
                 return None

@@ -141,6 +141,20 @@ class CurrentObserver:
         On the very first fix x^, y^ are set to it (the current estimate stays 0), so the
         observer does not start with a spurious position error.
         """
+        self.advance(x_meas, y_meas, u_r, v_r, psi, dt)
+        return self.output()
+
+    def advance(
+        self,
+        x_meas: float | None,
+        y_meas: float | None,
+        u_r: float,
+        v_r: float,
+        psi: float,
+        dt: float,
+    ) -> tuple[float, float, float, float]:
+        """``update`` without building its output: the new (v^_cx, v^_cy) and their
+        derivatives (18b)/(19b) k_x2 x~, k_y2 y~, all a node needs at every step."""
         g = self.gains
         if x_meas is not None and y_meas is not None:
             if not self.initialised:
@@ -157,7 +171,7 @@ class CurrentObserver:
         self.vcx_hat += dt * vcx_dot
         self.vcy_hat += dt * vcy_dot
         self.phi_c_hat = phi_c(self.vcx_hat, self.vcy_hat, self.phi_c_hat)
-        return self.output()
+        return self.vcx_hat, self.vcy_hat, vcx_dot, vcy_dot
 
     def output(self) -> ObserverOutput:
         """The current estimates with V^_c, phi^_c and their derivatives from (18b)/(19b)."""
@@ -202,11 +216,17 @@ class CurrentSmoother:
 
     def update(self, out: ObserverOutput, dt: float) -> tuple[float, float, float, float]:
         """Advance by dt [s] (semi-implicit Euler); return (v_cx, v_cy, v_cx', v_cy')."""
+        return self.advance(out.vcx_hat, out.vcy_hat, out.vcx_hat_dot, out.vcy_hat_dot, dt)
+
+    def advance(
+        self, vcx_hat: float, vcy_hat: float, vcx_hat_dot: float, vcy_hat_dot: float, dt: float
+    ) -> tuple[float, float, float, float]:
+        """``update`` from the observer's (v^_cx, v^_cy) and derivatives (``advance``'s)."""
         w = self.omega
         if w <= 0.0:
-            return out.vcx_hat, out.vcy_hat, out.vcx_hat_dot, out.vcy_hat_dot
-        self.vcx_bar_dot += dt * (w * w * (out.vcx_hat - self.vcx_bar) - 2.0 * w * self.vcx_bar_dot)
-        self.vcy_bar_dot += dt * (w * w * (out.vcy_hat - self.vcy_bar) - 2.0 * w * self.vcy_bar_dot)
+            return vcx_hat, vcy_hat, vcx_hat_dot, vcy_hat_dot
+        self.vcx_bar_dot += dt * (w * w * (vcx_hat - self.vcx_bar) - 2.0 * w * self.vcx_bar_dot)
+        self.vcy_bar_dot += dt * (w * w * (vcy_hat - self.vcy_bar) - 2.0 * w * self.vcy_bar_dot)
         self.vcx_bar += dt * self.vcx_bar_dot
         self.vcy_bar += dt * self.vcy_bar_dot
         return self.vcx_bar, self.vcy_bar, self.vcx_bar_dot, self.vcy_bar_dot
