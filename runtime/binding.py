@@ -36,6 +36,8 @@ BURST_S = 1.0
 
 log = logging.getLogger("hil.binding")
 
+perf_counter = time.perf_counter
+
 Outgoing = tuple[str, bytes, int]
 """An encoded output: topic, payload bytes, seq."""
 
@@ -244,18 +246,24 @@ class Binding:
         return local
 
     def _run(self, t_rel_ns: int) -> tuple[int, dict, float]:
-        t_abs = self.epoch_ns + t_rel_ns
+        t_abs = self._epoch_ns + t_rel_ns
+        inputs = {}
+        origin = None
         with self._mutex:
-            inputs = {topic: buf.latest_before(t_abs) for topic, buf in self.buffers.items()}
-            origins = [buf.origin for buf in self.buffers.values() if buf.origin is not None]
-        started = time.perf_counter()
-        outputs = self.node.step(t_rel_ns / 1e9, inputs)
-        self.origin = t_abs if self.node.ORIGIN or not origins else max(origins)
-        self._has_origin = bool(origins)
+            for topic, buf in self.buffers.items():
+                inputs[topic] = buf.latest_before(t_abs)
+                o = buf.origin
+                if o is not None and (origin is None or o > origin):
+                    origin = o
+        node = self.node
+        started = perf_counter()
+        outputs = node.step(t_rel_ns / 1e9, inputs)
+        self.origin = t_abs if node.ORIGIN or origin is None else origin
+        self._has_origin = origin is not None
         return t_abs, outputs, started
 
     def _account(self, t_rel_ns: int, t_abs: int, lateness_s: float, started: float) -> None:
-        duration = time.perf_counter() - started
+        duration = perf_counter() - started
         self.steps += 1
         self._window_steps += 1
         self.last_step_ns = t_rel_ns
@@ -290,13 +298,18 @@ class Binding:
         """Outputs as ``Local``: what fails the fast check takes the encoding path, so a
         non-finite value is counted here and a schema mismatch is bytes the readers reject."""
         local: list[Local] = []
-        for topic, payload in (outputs or {}).items():
-            type_name = self._out_type(topic)
-            seq = self.seq[topic]
+        if not outputs:
+            return local
+        out_types = self.out_types
+        seqs = self.seq
+        checked = self.registry.checked
+        for topic, payload in outputs.items():
+            type_name = out_types.get(topic) or self._out_type(topic)
+            seq = seqs[topic]
             if isinstance(payload, Raw):
                 local.append((topic, bytes(payload.data), seq))
                 continue
-            message = self.registry.checked(type_name, payload, t_abs, seq)
+            message = checked(type_name, payload, t_abs, seq)
             if message is None:
                 try:
                     message = self.registry.encode(type_name, payload, t_abs, seq)
@@ -304,7 +317,7 @@ class Binding:
                     self.rejects.add(f"out:{topic}", Reject("nonfinite", str(error)))
                     continue
             local.append((topic, message, seq))
-            self.seq[topic] = seq + 1
+            seqs[topic] = seq + 1
         return local
 
     def last_seqs(self) -> dict[str, int]:

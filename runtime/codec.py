@@ -102,6 +102,8 @@ def _plain(value: Any) -> Any:
 
 
 _fast_decode = msgspec.json.Decoder().decode
+_to_builtins = msgspec.to_builtins
+_convert = msgspec.convert
 _fast_encode = msgspec.json.Encoder(enc_hook=_plain).encode
 _FAST_ERRORS = (
     msgspec.DecodeError,
@@ -176,11 +178,12 @@ class Registry:
         """The message as a private tree of plain values that a reader would decode, when the
         fast check passes; None when it does not (``encode`` then decides what happens)."""
         kind = self.types[type_name]
-        if kind.fast is None:
+        fast = kind.fast
+        if fast is None:
             return None
         try:
-            message = msgspec.to_builtins(self.message(kind, payload, t_ns, seq), enc_hook=_plain)
-            msgspec.convert(message, kind.fast)
+            message = _to_builtins(self.message(kind, payload, t_ns, seq), enc_hook=_plain)
+            _convert(message, fast)
         except _FAST_ERRORS:
             return None
         return message

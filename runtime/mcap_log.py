@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,22 @@ _MESSAGE = struct.Struct("<BQHIQQ")
 """A Message record's head: opcode 0x05, record length, channel, sequence, log and publish time."""
 
 AddMessage = Callable[[int, int, bytes, int, int], None]
+
+Record = tuple[str, "str | None", bytes, int, int, int]
+"""A message for ``McapLog.write_many``: topic, type, data, log time, publish time, seq."""
+
+
+class _MessageIndex(MessageIndex):
+    """mcap's MessageIndex written in one ``struct`` call instead of two per message: the same
+    bytes (opcode 0x07, length, channel, records length, then (log time, offset) pairs)."""
+
+    def write(self, stream: Any) -> None:
+        records = self.records
+        size = 16 * len(records)
+        flat = [value for pair in records for value in pair]
+        stream.write(
+            struct.pack(f"<BQHI{len(flat)}Q", 0x07, 6 + size, self.channel_id, size, *flat)
+        )
 
 
 def fast_add_message(writer: Writer) -> AddMessage:
@@ -56,7 +72,7 @@ def fast_add_message(writer: Writer) -> AddMessage:
             chunk.message_end_time = log_time
         index = indices.get(channel)
         if not index:
-            index = indices[channel] = MessageIndex(channel_id=channel, records=[])
+            index = indices[channel] = _MessageIndex(channel_id=channel, records=[])
         buffer = chunk.record_writer._buffer
         index.records.append((log_time, buffer.tell()))
         chunk.num_messages += 1
@@ -127,17 +143,29 @@ class McapLog:
         seq: int,
     ) -> None:
         """Append one message; track seq gaps per publisher (one publisher per topic)."""
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channel(topic, type_name)
-        self._add_message(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
-        self.count += 1
-        last = self._last_seq.get(topic)
-        if last is None:
-            self.first_seq[topic] = seq
-        elif seq > last + 1:
-            self.seq_gaps[topic] = self.seq_gaps.get(topic, 0) + (seq - last - 1)
-        self._last_seq[topic] = seq if last is None else max(seq, last)
+        self.write_many(((topic, type_name, data, log_time, publish_time, seq),))
+
+    def write_many(self, messages: Iterable[Record]) -> None:
+        """``write`` each of ``messages`` in order, in one call (a tick's worth in ``hil sim``);
+        the flush period is looked at once, after them."""
+        channels = self._channels
+        add = self._add_message
+        last_seq = self._last_seq
+        n = 0
+        for topic, type_name, data, log_time, publish_time, seq in messages:
+            channel = channels.get(topic)
+            if channel is None:
+                channel = self._channel(topic, type_name)
+            add(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
+            n += 1
+            last = last_seq.get(topic)
+            if last is None:
+                self.first_seq[topic] = last_seq[topic] = seq
+            elif seq > last:
+                if seq > last + 1:
+                    self.seq_gaps[topic] = self.seq_gaps.get(topic, 0) + (seq - last - 1)
+                last_seq[topic] = seq
+        self.count += n
         self.maybe_flush()
 
     def maybe_flush(self) -> None:

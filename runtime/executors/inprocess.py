@@ -3,7 +3,10 @@
 Ticks advance on the stack's base period; at each tick every due node steps, in config order,
 and what it publishes is delivered at once (readers only see messages stamped before their t,
 so the order of nodes within a tick cannot change the result). Delivery is
-``binding.deliver``: no reader decodes, and a message is encoded only for the recorder.
+``binding.deliver``'s: no reader decodes, and a message is encoded only for the recorder. For
+a checked message (the common case) it is done here in line, with what one thread allows: the
+message goes straight into each reader's input buffer (no lock, nobody waits on one) and to
+``McapLog.write``; bytes (a Raw output, or one that failed its check) go through ``deliver``.
 """
 
 from __future__ import annotations
@@ -11,11 +14,11 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 
-from runtime.binding import Binding, Sink, deliver
-from runtime.codec import Registry
+from runtime.binding import Binding, InputBuffer, Sink, deliver
+from runtime.codec import Registry, encode_plain, private_copy
 from runtime.config import Stack
 from runtime.executors import EXIT_MISSION_FAILED, EXIT_OK, RunResult
-from runtime.mcap_log import McapLog
+from runtime.mcap_log import McapLog, Record
 from runtime.node import NS
 
 log = logging.getLogger("hil.sim")
@@ -37,13 +40,20 @@ def run(
     for binding in bindings:
         for topic in binding.buffers:
             readers.setdefault(topic, []).append(binding)
+    inboxes: dict[str, list[InputBuffer]] = {
+        topic: [reader.buffers[topic] for reader in group] for topic, group in readers.items()
+    }
     types = {topic: port.type for topic, port in stack.topics().items()}
+    type_of = types.get
     sinks: list[Sink] = []
+    batch: list[Record] | None = None
+    """This tick's messages for the recorder, written at the end of the tick in one call."""
     if recorder is not None:
-        write = recorder.write
+        batch = []
+        keep = batch.append
 
         def record(topic: str, data: bytes, seq: int, t_abs: int, origin: int) -> None:
-            write(topic, types.get(topic, "hil.NodeStats"), data, t_abs, t_abs, seq)
+            keep((topic, type_of(topic, "hil.NodeStats"), data, t_abs, t_abs, seq))
 
         sinks.append(record)
     base = stack.base_period_ns()
@@ -66,13 +76,27 @@ def run(
                     out.append(binding.stats_local(t_ns, stats_window))
                 origin = binding.origin
                 for topic, message, seq in out:
-                    deliver(topic, message, seq, t_abs, origin, readers.get(topic, nobody), sinks)
+                    if isinstance(message, bytes):
+                        group = readers.get(topic, nobody)
+                        deliver(topic, message, seq, t_abs, origin, group, sinks)
+                        continue
+                    if batch is not None:
+                        data = encode_plain(message)
+                        keep((topic, type_of(topic, "hil.NodeStats"), data, t_abs, t_abs, seq))
+                    inbox = inboxes.get(topic)
+                    if inbox:
+                        inbox[0].push(message, origin)
+                        for buffer in inbox[1:]:
+                            buffer.push(private_copy(message), origin)
                 messages += len(out)
                 if binding.node.stop_request and stop is None:
                     stop = binding.node.stop_request
                     log.info(
                         "%s asked to stop at t=%.2f s: %s", binding.node.name, t_ns / NS, stop[1]
                     )
+            if batch:
+                recorder.write_many(batch)  # type: ignore[union-attr]
+                batch.clear()
             if stop is not None:
                 break
             if progress is not None and t_ns >= next_progress:
@@ -86,6 +110,8 @@ def run(
                 t_abs = epoch_ns + binding.last_step_ns
                 recorder.write(topic, "hil.NodeStats", data, t_abs, t_abs, seq)
     finally:
+        if batch:  # a step raised mid-tick: what the tick published so far is recorded
+            recorder.write_many(batch)  # type: ignore[union-attr]
         for binding in bindings:
             binding.node.close()
     t_end = t_ns / NS
