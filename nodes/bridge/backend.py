@@ -136,7 +136,10 @@ class EmulatedBackend(ThrusterBackend):
         """Advance the lag by one node period towards ``thrust`` (zero while disarmed)."""
         F_l, F_r = (thrust[0], thrust[1]) if self.armed else (0.0, 0.0)
         self._setpoint = (F_l, F_r)
-        self.state, _ = thr.step(self.state, F_l, F_r, self.dt, self.params)
+        params = self.params
+        F_l_sat = thr.saturate(F_l, params)[0]
+        F_r_sat = thr.saturate(F_r, params)[0]
+        self.state = thr.respond(self.state, F_l_sat, F_r_sat, self.dt, params)
 
     def read_telemetry(self) -> BackendTelemetry:
         return BackendTelemetry(

@@ -84,9 +84,17 @@ def step(
     """
     F_l_sat, sat_l = saturate(F_l_cmd, params)
     F_r_sat, sat_r = saturate(F_r_cmd, params)
+    new = respond(state, F_l_sat, F_r_sat, dt, params)
+    tau_u, tau_r = forces_to_tau(new.F_l, new.F_r, params)
+    return new, ThrusterOutput(new.F_l, new.F_r, tau_u, tau_r, sat_l, sat_r)
+
+
+def respond(
+    state: ThrusterState, F_l_sat: float, F_r_sat: float, dt: float, params: ThrusterParams
+) -> ThrusterState:
+    """The first-order lag of ``step`` alone: the pair after dt [s] of saturated setpoints."""
     T = params.time_constant
     a = 1.0 if T <= 0.0 else 1.0 - math.exp(-dt / T)
-    F_l = state.F_l + a * (F_l_sat - state.F_l)
-    F_r = state.F_r + a * (F_r_sat - state.F_r)
-    tau_u, tau_r = forces_to_tau(F_l, F_r, params)
-    return ThrusterState(F_l, F_r), ThrusterOutput(F_l, F_r, tau_u, tau_r, sat_l, sat_r)
+    return ThrusterState(
+        state.F_l + a * (F_l_sat - state.F_l), state.F_r + a * (F_r_sat - state.F_r)
+    )
