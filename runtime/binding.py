@@ -122,9 +122,11 @@ class InputBuffer:
         self.origin: int | None = None
         """Origin of the message the last ``latest_before`` returned."""
 
-    def push(self, message: dict, origin: int | None = None) -> None:
-        stamp = message["stamp"]
-        stamp = stamp["sec"] * NS + stamp["nsec"]
+    def push(self, message: dict, origin: int | None = None, stamp: int | None = None) -> None:
+        """Keep ``message``; ``stamp`` [ns], when given, is its stamp (already known)."""
+        if stamp is None:
+            stamp = message["stamp"]
+            stamp = stamp["sec"] * NS + stamp["nsec"]
         entry = (stamp, message, stamp if origin is None else origin)
         queue = self._queue
         if not queue or stamp >= queue[-1][0]:

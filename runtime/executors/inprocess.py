@@ -85,9 +85,9 @@ def run(
                         keep((topic, type_of(topic, "hil.NodeStats"), data, t_abs, t_abs, seq))
                     inbox = inboxes.get(topic)
                     if inbox:
-                        inbox[0].push(message, origin)
+                        inbox[0].push(message, origin, t_abs)
                         for buffer in inbox[1:]:
-                            buffer.push(private_copy(message), origin)
+                            buffer.push(private_copy(message), origin, t_abs)
                 messages += len(out)
                 if binding.node.stop_request and stop is None:
                     stop = binding.node.stop_request
