@@ -36,7 +36,7 @@ class Draws:
         i = self.next
         j = i + n
         if j > len(self.values):
-            self.values = self.values[i:] + self.draw(BLOCK).tolist()
+            self.values = self.values[i:] + self.draw(max(BLOCK, n)).tolist()
             i, j = 0, n
         self.next = j
         return self.values[i:j]

@@ -80,3 +80,21 @@ def test_composed_chain_delays_and_drops():
 def test_bad_config_raises_naming_the_key(cfg, word):
     with pytest.raises(ValueError, match=word):
         noise.make_noise(cfg, _gen())
+
+
+def test_drawing_in_blocks_keeps_the_stream_of_one_draw_per_sample():
+    """Each model draws ahead in blocks (noise.Draws); the values are those of one numpy call
+    per sample on the same seed, across block boundaries and mixed sample lengths."""
+    sizes = [1, 2, 1, 3, 2] * 700  # 6300 values: several blocks, boundaries mid-sample
+    uniform, gaussian = noise.UniformFraction(0.05, _gen(5)), noise.Gaussian(0.3, _gen(6))
+    ref_u, ref_g = _gen(5), _gen(6)
+    for k, n in enumerate(sizes):
+        sample = tuple(float(k + i) - 3.5 for i in range(n))
+        w = ref_u.uniform(-1.0, 1.0, n)
+        expected = tuple(m + 0.05 * abs(m) * float(x) for m, x in zip(sample, w, strict=True))
+        assert uniform(sample) == expected
+        w = ref_g.normal(0.0, 0.3, n)
+        assert gaussian(sample) == tuple(m + float(x) for m, x in zip(sample, w, strict=True))
+    dropout, ref_d = noise.Dropout(0.3, _gen(7)), _gen(7)
+    for _ in range(3000):
+        assert (dropout((1.0,)) is None) == (ref_d.random() < 0.3)
