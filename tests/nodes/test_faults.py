@@ -159,3 +159,20 @@ def test_one_thruster_lost_weak_or_stuck():
     thrust, garbage = got[4.5]
     assert thrust == pytest.approx([104.5, -104.5]) and isinstance(garbage, bytes)
     assert got[5.5] == ([105.5, -105.5], None)
+
+
+def test_a_fault_asked_for_at_run_time_sees_the_values_before_it():
+    """With nothing configured the hooks do no fault work, yet they keep each signal's last
+    clean value: a ``stuck`` asked for at run time holds the one before it began."""
+    hook = ThrusterFaults("thrusters", [], np.random.default_rng(1))
+    assert hook.thrust(0.0, {}, [100.0, -50.0]) == [100.0, -50.0]
+    assert hook.thrust(0.02, {}, [120.0, -40.0]) == [120.0, -40.0]
+    request = {"seq": 0, "fault": {"type": "stuck", "target": "right", "start": 0.04}}
+    assert hook.thrust(0.04, {hook.inject_topic: request}, [130.0, -30.0]) == [130.0, -40.0]
+    assert [e["event"] for e in hook.events] == ["start"]
+    assert hook.thrust(0.06, {hook.inject_topic: request}, [140.0, -20.0]) == [140.0, -40.0]
+    sensors = FaultSet("sensors", [], np.random.default_rng(2))
+    assert sensors.apply(0.0, "position", (1, 2.5)) == (1.0, 2.5)
+    sensors.add(Fault.from_config({"type": "stuck", "start": 0.1}, "position", "runtime"))
+    sensors.update(0.1)
+    assert sensors.apply(0.1, "position", (3.0, 4.0)) == (1.0, 2.5)
