@@ -5,8 +5,9 @@ and what it publishes is delivered at once (readers only see messages stamped be
 so the order of nodes within a tick cannot change the result). Delivery is
 ``binding.deliver``'s: no reader decodes, and a message is encoded only for the recorder. For
 a checked message (the common case) it is done here in line, with what one thread allows: the
-message goes straight into each reader's input buffer (no lock, nobody waits on one) and to
-``McapLog.write``; bytes (a Raw output, or one that failed its check) go through ``deliver``.
+message goes straight into each reader's input buffer (no lock, nobody waits on one) and,
+encoded, into the tick's batch for ``McapLog.write_many``; bytes (a Raw output, or one that
+failed its check) go through ``deliver``, whose sink puts them in the same batch, in order.
 """
 
 from __future__ import annotations
@@ -95,8 +96,9 @@ def run(
                         "%s asked to stop at t=%.2f s: %s", binding.node.name, t_ns / NS, stop[1]
                     )
             if batch:
-                recorder.write_many(batch)  # type: ignore[union-attr]
+                done = batch.copy()  # cleared first: a failed write is not written again
                 batch.clear()
+                recorder.write_many(done)  # type: ignore[union-attr]
             if stop is not None:
                 break
             if progress is not None and t_ns >= next_progress:
