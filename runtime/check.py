@@ -24,14 +24,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from runtime.codec import Registry, Reject
-from runtime.config import ConfigError
+from runtime.config import ConfigError, read_yaml
 from runtime.node import NS, resolve_type
 from runtime.schema import SchemaError
 
@@ -331,14 +330,9 @@ def shipped_specs() -> Path:
 def load_spec(path: Path) -> dict:
     """A spec file, with ``extends: other.yaml`` (relative to it) merged underneath."""
     path = Path(path)
-    try:
-        spec = yaml.safe_load(path.read_text()) or {}
-    except OSError as error:
-        raise ConfigError(f"spec {path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise ConfigError(f"spec {path}: not valid YAML ({error})") from None
+    spec = read_yaml(path) or {}
     if not isinstance(spec, dict):
-        raise ConfigError(f"spec {path}: a spec must be a mapping")
+        raise ConfigError(f"{path}: a spec must be a mapping")
     base_name = spec.pop("extends", None)
     if base_name is None:
         return spec

@@ -237,19 +237,25 @@ class Stack:
         }
 
 
-def load(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Stack:
-    """Load and check the stack file at ``path`` (optionally with dotted-key overrides)."""
-    path = Path(path)
+def read_yaml(path: Path) -> Any:
+    """The YAML document in ``path`` (duplicate keys refused); a ConfigError that names the file
+    when it cannot be read or parsed. Stack, spec and campaign files are all read here."""
     try:
         text = path.read_text()
     except OSError as error:
         raise ConfigError(f"{path}: {error.strerror}") from None
     try:
-        raw = yaml.load(text, Loader=_UniqueKeyLoader)
+        return yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as error:
         raise ConfigError(f"{path}: not valid YAML: {error}") from None
     except ConfigError as error:
         raise ConfigError(f"{path}: {error}") from None
+
+
+def load(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Stack:
+    """Load and check the stack file at ``path`` (optionally with dotted-key overrides)."""
+    path = Path(path)
+    raw = read_yaml(path)
     if isinstance(raw, dict) and "extends" in raw:
         raw = _extend(raw, path, seen=(path.resolve(),))
     return from_dict(raw, path, overrides)

@@ -18,11 +18,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from runtime import config as config_mod
 from runtime.check import _merge, load_spec, shipped_specs
-from runtime.config import ConfigError
+from runtime.config import ConfigError, read_yaml
 
 COMBINE = ("grid", "random", "list")
 
@@ -160,12 +159,7 @@ def _number(raw: Mapping[str, Any], key: str, default: float | None) -> float:
 def load(path: Path, find_config: Any) -> Campaign:
     """Read and check a campaign file; ``find_config`` resolves the base stack's name."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as error:
-        raise ConfigError(f"{path}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML: {error}") from None
+    raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: a campaign file must be a mapping")
     known = {

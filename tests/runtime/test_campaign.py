@@ -26,6 +26,7 @@ from runtime.campaign.command import run_campaign
 from runtime.campaign.execute import ray_session
 from runtime.campaign.run import figure, stream_digest
 from runtime.cli import find_config, main
+from runtime.config import ConfigError
 
 pytestmark = pytest.mark.slow
 
@@ -206,6 +207,13 @@ def test_a_bad_axis_key_fails_before_anything_runs(tmp_path, capsys):
     assert sim.returncode == 2
     assert sim.stderr.strip().removeprefix("hil: config error: ") in err
     assert not out.exists()
+
+
+def test_a_campaign_file_with_a_duplicate_key_fails_at_load(tmp_path):
+    path = tmp_path / "twice.yaml"
+    path.write_text(SMOKE.read_text() + "seeds: [7]\n")  # smoke.yaml already says seeds
+    with pytest.raises(ConfigError, match=r"twice\.yaml: seeds: duplicate key 'seeds'"):
+        spec_mod.load(path, find_config)
 
 
 def test_without_ray_one_worker_runs_in_process(smoke_two, tmp_path):
