@@ -85,10 +85,8 @@ _ACK = compile_schema(
     {
         "type": "object",
         "properties": {
-            "k": {"type": "integer", "minimum": 0},
             "final": {"type": "boolean"},
             "seqs": _SEQS,
-            "stop": {"type": "array", "minItems": 2, "maxItems": 2},
         },
     },
     "ack",
@@ -108,17 +106,15 @@ _REQUEST = compile_schema(
 
 
 def _plumbing(sample: zenoh.Sample, check: Check, what: str) -> dict | None:
-    """A runtime control message (ack, stop request) parsed and checked, or None: anyone on the
-    network can publish on these keys, so a malformed one is logged and dropped, never raised."""
+    """A runtime control message (final acknowledgement, stop request) parsed and checked, or
+    None: anyone on the network can publish on these keys, so a malformed one is logged and
+    dropped, never raised."""
     try:
         message = json.loads(sample.payload.to_bytes())
         check(message, "")
         seqs = message.get("seqs", {})
         if not all(isinstance(k, str) and type(v) is int for k, v in seqs.items()):
             raise Invalid("seqs", "expected topic -> integer")
-        stop = message.get("stop")
-        if stop is not None and not (type(stop[0]) is bool and isinstance(stop[1], str)):
-            raise Invalid("stop", "expected [ok, reason]")
     except (ValueError, UnicodeDecodeError, AttributeError) as error:
         log.warning("dropped a malformed %s on %s: %s", what, sample.key_expr, error)
         return None

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from hil_testkit import DEMO, listen, pick_port, raw_client, run_hil_async
 
-GARBAGE = [b"not json", b"[1, 2]", b'{"k": "x"}', b'{"seqs": {"signal/raw": "7"}}',
+GARBAGE = [b"not json", b"[1, 2]", b'{"final": "x"}', b'{"seqs": {"signal/raw": "7"}}',
            b'{"ok": 1, "reason": 5}', b'{"stop": [1]}', b"\xff\xfe"]  # fmt: skip
 
 
