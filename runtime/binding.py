@@ -382,6 +382,22 @@ class Binding:
         return self.stats_topic, message, seq
 
 
+def deliver_encoded(
+    readers: Sequence[Binding], topic: str, data: bytes, origin: int | None = None
+) -> None:
+    """Hand encoded bytes (from another process, a Raw output, one that failed its check) to
+    ``readers``: the first decodes, each other takes a private copy of what it decoded; a
+    rejected message is counted by every reader, as in processes of their own."""
+    if not readers:
+        return
+    message = readers[0].receive(topic, data, origin)
+    for reader in readers[1:]:
+        if message is None:
+            reader.receive(topic, data, origin)
+        else:
+            reader.accept(topic, private_copy(message), origin)
+
+
 def deliver(
     topic: str,
     message: dict | bytes,
@@ -397,13 +413,12 @@ def deliver(
     ``message`` is what ``step_local``/``stats_local`` returned. A checked message is encoded
     once, only when there is a sink, and never decoded: the first reader keeps it, each other
     reader gets its own copy, so no node can change what another sees. Bytes (a Raw output or
-    one that fails its schema) go through each reader's decoder, which counts the reject.
+    one that fails its schema) go to the readers as ``deliver_encoded`` hands them.
     """
     if isinstance(message, bytes):
         for sink in sinks:
             sink(topic, message, seq, t_abs, origin)
-        for reader in readers:
-            reader.receive(topic, message, origin)
+        deliver_encoded(readers, topic, message, origin)
         return message
     data = None
     if sinks:

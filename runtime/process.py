@@ -21,8 +21,8 @@ from typing import Any
 import zenoh
 
 from runtime import keys, transport
-from runtime.binding import Binding, Local, deliver
-from runtime.codec import Registry, attachment, parse_attachment, private_copy
+from runtime.binding import Binding, Local, deliver, deliver_encoded
+from runtime.codec import Registry, attachment, parse_attachment
 from runtime.config import Stack
 from runtime.node import NS
 
@@ -43,18 +43,6 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
                     return info
         time.sleep(INFO_POLL_S)
     raise TimeoutError(f"no clock from the orchestrator on {key} within {timeout:g} s")
-
-
-def deliver_remote(readers: list[Binding], topic: str, data: bytes, origin: int | None) -> None:
-    """Hand one message from another process to its readers here: the first decodes, each
-    other takes a private copy of the decoded message; a rejected one is counted by every
-    reader, as it would be in processes of their own."""
-    message = readers[0].receive(topic, data, origin)
-    for reader in readers[1:]:
-        if message is None:
-            reader.receive(topic, data, origin)
-        else:
-            reader.accept(topic, private_copy(message), origin)
 
 
 class ProcessHost:
@@ -126,7 +114,7 @@ class ProcessHost:
             extra = sample.attachment
             header = parse_attachment(extra.to_bytes() if extra is not None else None)
             origin = header[2] if header else None
-            deliver_remote(readers, topic, sample.payload.to_bytes(), origin)
+            deliver_encoded(readers, topic, sample.payload.to_bytes(), origin)
 
         return callback
 

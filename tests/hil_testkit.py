@@ -131,6 +131,20 @@ def node_pid(up_pid: int, name: str) -> int | None:
     return None
 
 
+def group_pid(up_pid: int, process: str) -> int | None:
+    """PID of the ``hil node --process NAME`` child of the orchestrator ``up_pid``."""
+    for pid, argv in children_of(up_pid).items():
+        if "--process" in argv and argv[argv.index("--process") + 1] == process:
+            return pid
+    return None
+
+
+def wait_until_flowing(port: int, key: str = "hil/demo/signal/filtered", timeout: float = 30):
+    """Block until ``key`` carries a message on the router at ``port``: the stack is running."""
+    with raw_client(port) as session:
+        assert wait_for_sample(session, key, timeout=timeout) is not None, f"nothing on {key}"
+
+
 def raw_client(port: int, timeout: float = 20.0):
     """A bare zenoh-python client session on the router at ``port`` (not the runtime's helper),
     retried until the router listens."""

@@ -13,7 +13,16 @@ import time
 
 import numpy as np
 import pytest
-from hil_testkit import DEMO, LiveHil, listen, node_pid, raw_client, read_mcap, wait_for_sample
+from hil_testkit import (
+    DEMO,
+    LiveHil,
+    listen,
+    node_pid,
+    raw_client,
+    read_mcap,
+    wait_for_sample,
+    wait_until_flowing,
+)
 
 from runtime.executors import EXIT_RUNTIME
 
@@ -156,8 +165,7 @@ def test_lockstep_does_not_restart_and_says_why(tmp_path, port):
         *listen(port), cwd=tmp_path,
     )  # fmt: skip
     try:
-        with raw_client(port) as session:
-            assert wait_for_sample(session, "hil/demo/signal/filtered", timeout=30) is not None
+        wait_until_flowing(port)
         pid = node_pid(up.popen.pid, "filter")
         assert pid is not None
         os.kill(pid, signal.SIGKILL)

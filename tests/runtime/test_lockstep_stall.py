@@ -8,7 +8,7 @@ import os
 import signal
 
 import pytest
-from hil_testkit import DEMO, LiveHil, gone, listen, node_pid, raw_client, wait_for_sample
+from hil_testkit import DEMO, LiveHil, gone, listen, node_pid, wait_until_flowing
 
 from runtime.executors import EXIT_RUNTIME
 
@@ -23,8 +23,7 @@ def test_a_frozen_node_is_named_after_the_step_timeout(tmp_path, port):
     )  # fmt: skip
     frozen = None
     try:
-        with raw_client(port) as session:
-            assert wait_for_sample(session, "hil/demo/signal/filtered", timeout=30) is not None
+        wait_until_flowing(port)
         frozen = node_pid(up.popen.pid, "filter")
         assert frozen is not None, up.text()
         os.kill(frozen, signal.SIGSTOP)

@@ -12,12 +12,11 @@ from hil_testkit import (
     DEMO,
     REPO,
     LiveHil,
-    children_of,
+    group_pid,
     listen,
-    raw_client,
     read_mcap,
     run_hil,
-    wait_for_sample,
+    wait_until_flowing,
 )
 
 from runtime.config import PER_NODE, ConfigError, load, per_node
@@ -91,14 +90,6 @@ def test_hil_node_needs_a_name_or_a_process(tmp_path):
     assert done.returncode == 2 and "no process 'nowhere'" in done.stderr
 
 
-def group_pid(up_pid: int, process: str) -> int | None:
-    """PID of the ``hil node --process NAME`` child of the orchestrator ``up_pid``."""
-    for pid, argv in children_of(up_pid).items():
-        if "--process" in argv and argv[argv.index("--process") + 1] == process:
-            return pid
-    return None
-
-
 @pytest.mark.slow
 def test_a_killed_group_reports_each_node_and_restarts_as_one(tmp_path, port):
     """SIGKILL of a process hosting two nodes: both die on ``health/nodes``, the process is
@@ -112,8 +103,7 @@ def test_a_killed_group_reports_each_node_and_restarts_as_one(tmp_path, port):
         *listen(port), cwd=tmp_path,
     )  # fmt: skip
     try:
-        with raw_client(port) as session:
-            assert wait_for_sample(session, "hil/demo/signal/filtered", timeout=30) is not None
+        wait_until_flowing(port)
         pid = group_pid(up.popen.pid, "chain")
         assert pid is not None, up.text()
         os.kill(pid, signal.SIGKILL)
