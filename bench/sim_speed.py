@@ -57,17 +57,16 @@ def sim_loop(duration: float, profile: Path | None = None, record: bool = False)
     ``record``, recording to an MCAP file as ``hil sim`` does (the file's close included)."""
     from runtime import cli
     from runtime import config as config_mod
-    from runtime.codec import Registry
     from runtime.executors import inprocess
-    from runtime.mcap_log import McapLog
+    from runtime.mcap_log import WriterProcess
 
     stack = config_mod.load(cli.find_config(CONFIG))
     with tempfile.TemporaryDirectory() as folder:
         recorder = None
         if record:
-            recorder = McapLog(
+            recorder = WriterProcess(
                 Path(folder) / "run.mcap",
-                Registry(stack.schema_dirs()),
+                stack.schema_dirs(),
                 stack.vehicle,
                 stack.config["record"]["chunk_size"],
                 stack.config["record"]["flush_period"],

@@ -163,6 +163,7 @@ class Binding:
         self.types = {topic: port.type for topic, port in node.inputs.items()}
         self.out_types = {topic: port.type for topic, port in node.outputs.items()}
         self.seq = {topic: 0 for topic in node.outputs}
+        self._checkers: dict[str, Callable[[dict, int, int], dict | None]] = {}
         self.rejects = RejectCounter(node.name)
         self._mutex = threading.RLock()
         self.lock = threading.Condition(self._mutex)
@@ -280,6 +281,10 @@ class Binding:
             raise KeyError(f"{self.node.name}: step returned undeclared output {topic!r}")
         return type_name
 
+    def _checker(self, topic: str) -> Callable[[dict, int, int], dict | None]:
+        check = self._checkers[topic] = self.registry.checker(self._out_type(topic))
+        return check
+
     def _encode(self, outputs: dict[str, dict | Raw], t_abs: int) -> list[Outgoing]:
         encoded = []
         for topic, payload in (outputs or {}).items():
@@ -302,17 +307,17 @@ class Binding:
         local: list[Local] = []
         if not outputs:
             return local
-        out_types = self.out_types
+        checkers = self._checkers
         seqs = self.seq
-        checked = self.registry.checked
         for topic, payload in outputs.items():
-            type_name = out_types.get(topic) or self._out_type(topic)
+            check = checkers.get(topic) or self._checker(topic)
             seq = seqs[topic]
             if isinstance(payload, Raw):
                 local.append((topic, bytes(payload.data), seq))
                 continue
-            message = checked(type_name, payload, t_abs, seq)
+            message = check(payload, t_abs, seq)
             if message is None:
+                type_name = self.out_types[topic]
                 try:
                     message = self.registry.encode(type_name, payload, t_abs, seq)
                 except ValueError as error:

@@ -171,9 +171,8 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from runtime.codec import Registry
     from runtime.executors import inprocess
-    from runtime.mcap_log import McapLog
+    from runtime.mcap_log import WriterProcess
     from runtime.recorder import run_metadata
 
     args.clock = "inprocess"
@@ -189,9 +188,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     )
     recorder = None
     if path is not None:
-        recorder = McapLog(
+        recorder = WriterProcess(
             path,
-            Registry(stack.schema_dirs()),
+            stack.schema_dirs(),
             stack.vehicle,
             stack.config["record"]["chunk_size"],
             stack.config["record"]["flush_period"],

@@ -177,16 +177,39 @@ class Registry:
     def checked(self, type_name: str, payload: dict, t_ns: int, seq: int) -> dict | None:
         """The message as a private tree of plain values that a reader would decode, when the
         fast check passes; None when it does not (``encode`` then decides what happens)."""
+        return self.checker(type_name)(payload, t_ns, seq)
+
+    def checker(self, type_name: str) -> Callable[[dict, int, int], dict | None]:
+        """``checked`` for one type, with the type's lookups done once: what a publisher holds
+        per output, since it runs for every message."""
         kind = self.types[type_name]
         fast = kind.fast
         if fast is None:
-            return None
-        try:
-            message = _to_builtins(self.message(kind, payload, t_ns, seq), enc_hook=_plain)
-            _convert(message, fast)
-        except _FAST_ERRORS:
-            return None
-        return message
+            return lambda payload, t_ns, seq: None
+        if not kind.envelope:
+
+            def check_foreign(payload: dict, t_ns: int, seq: int) -> dict | None:
+                try:
+                    message = _to_builtins(payload, enc_hook=_plain)
+                    _convert(message, fast)
+                except _FAST_ERRORS:
+                    return None
+                return message
+
+            return check_foreign
+
+        def check(payload: dict, t_ns: int, seq: int) -> dict | None:
+            message = {"stamp": {"sec": t_ns // NS, "nsec": t_ns % NS}, "seq": seq, **payload}
+            if "stamp" in payload or "seq" in payload:
+                message["stamp"], message["seq"] = {"sec": t_ns // NS, "nsec": t_ns % NS}, seq
+            try:
+                message = _to_builtins(message, enc_hook=_plain)
+                _convert(message, fast)
+            except _FAST_ERRORS:
+                return None
+            return message
+
+        return check
 
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);

@@ -8,7 +8,11 @@ chunk, with its message index, is already on disk and readable.
 from __future__ import annotations
 
 import json
+import os
+import select
 import struct
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -205,3 +209,219 @@ class McapLog:
         self._writer.finish()
         self._file.close()
         self.finished = True
+
+
+class WriterProcess:
+    """``McapLog``'s writing calls, run by a child process on the other core: ``hil sim``
+    hands each batch to it over a pipe (msgpack frames, one per ``batch`` messages or
+    ``wall_period`` seconds) and goes on stepping. The child finishes the file when told to or
+    when the pipe closes (this process raised or was killed), so a crash still leaves a readable
+    run; a write error in the child is raised here at the next hand-over or at ``finish``. The
+    child is ``python -m runtime.mcap_log``: a fresh interpreter, nothing inherited."""
+
+    def __init__(
+        self,
+        path: Path,
+        schema_dirs: Iterable[Path],
+        vehicle: str,
+        chunk_size: int = 262144,
+        flush_period: float = 1.0,
+        batch: int = 128,
+    ) -> None:
+        import msgspec
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._encode = msgspec.msgpack.Encoder().encode
+        self._decode = msgspec.msgpack.Decoder().decode
+        argv = [sys.executable, "-m", "runtime.mcap_log", str(self.path), vehicle]
+        argv += [str(chunk_size), repr(flush_period), *(str(d) for d in schema_dirs)]
+        self._child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._to_child = self._child.stdin.fileno()  # type: ignore[union-attr]
+        _widen(self._to_child)
+        self._from_child = self._child.stdout  # type: ignore[union-attr]
+        self.finished = False
+        try:
+            self._receive()  # the child's hello: the file is open (or why it is not)
+        except OSError:
+            self._child.kill()
+            self._child.wait()
+            self._from_child.close()
+            self._child.stdin.close()  # type: ignore[union-attr]
+            raise
+        self._pending: list[Record] = []
+        self._batch = batch
+        self._wall_period = min(0.25, flush_period / 4)
+        self._last_send = time.monotonic()
+        self.count = 0
+        self.seq_gaps: dict[str, int] = {}
+        self.first_seq: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}
+
+    def write(
+        self,
+        topic: str,
+        type_name: str | None,
+        data: bytes,
+        log_time: int,
+        publish_time: int,
+        seq: int,
+    ) -> None:
+        """Queue one message (see ``McapLog.write``)."""
+        self.write_many(((topic, type_name, data, log_time, publish_time, seq),))
+
+    def write_many(self, messages: Iterable[Record]) -> None:
+        """Queue ``messages`` in order; hand the queue over when it is full or old enough."""
+        pending = self._pending
+        pending.extend(messages)
+        if len(pending) >= self._batch or time.monotonic() - self._last_send >= self._wall_period:
+            self._send(("w", pending))
+            pending.clear()
+
+    def metadata(self, name: str, values: dict[str, Any]) -> None:
+        """Write a metadata record after the messages queued so far."""
+        self._flush_pending()
+        self._send(("m", name, values))
+
+    def last_seqs(self) -> dict[str, int]:
+        return dict(self._last_seq)
+
+    def finish(self, extra: dict[str, Any] | None = None) -> None:
+        """Hand over what is queued, let the child write the summary and close the file, and
+        take its counts (``count``, ``seq_gaps``, ``first_seq``, last seqs)."""
+        if self.finished:
+            return
+        self.finished = True
+        try:
+            self._flush_pending()
+            self._send(("f", extra or {}))
+            reply = self._receive()
+        finally:
+            self._child.stdin.close()  # type: ignore[union-attr]
+            try:
+                self._child.wait(10)
+            except subprocess.TimeoutExpired:
+                self._child.kill()
+                self._child.wait()
+            self._from_child.close()
+        self.count = reply["count"]
+        self.seq_gaps = reply["seq_gaps"]
+        self.first_seq = reply["first_seq"]
+        self._last_seq = reply["last_seq"]
+
+    def _flush_pending(self) -> None:
+        if self._pending:
+            self._send(("w", self._pending))
+            self._pending.clear()
+
+    def _send(self, message: tuple) -> None:
+        if select.select([self._from_child], [], [], 0)[0]:
+            self._receive()  # before finish the child only speaks to report an error
+        data = self._encode(message)
+        try:
+            os.write(self._to_child, _FRAME.pack(len(data)))
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self._to_child, view) :]
+        except (BrokenPipeError, ConnectionResetError):
+            self._receive()
+            raise
+        self._last_send = time.monotonic()
+
+    def _receive(self) -> dict[str, Any]:
+        data = _read_frame(self._from_child)
+        if data is None:
+            code = self._child.poll()
+            raise OSError(f"{self.path}: the MCAP writer process ended (exit {code})")
+        reply = self._decode(data)
+        if "error" in reply:
+            raise OSError(f"{self.path}: {reply['error']}")
+        return reply
+
+
+PIPE_SIZE = 1 << 20
+"""Bytes the pipe to the writer child holds (Linux' default limit for a user): room for
+seconds of a run, so that a child the scheduler holds back does not hold back the run."""
+
+
+def _widen(fd: int) -> None:
+    """Give the pipe ``fd`` ``PIPE_SIZE`` bytes where the system allows it (Linux)."""
+    import fcntl
+
+    try:
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), PIPE_SIZE)
+    except OSError:
+        pass  # a smaller limit: the default size works, only with less slack
+
+
+_FRAME = struct.Struct("<I")
+"""The length in front of each msgpack frame between ``WriterProcess`` and its child."""
+
+
+def _read_frame(stream: Any) -> bytes | None:
+    """One length-prefixed frame from ``stream``; None at the end of the stream."""
+    head = stream.read(_FRAME.size)
+    if len(head) < _FRAME.size:
+        return None
+    (size,) = _FRAME.unpack(head)
+    data = stream.read(size)
+    return data if len(data) == size else None
+
+
+def _write_frame(data: bytes) -> None:
+    """One length-prefixed frame to stdout (the child's side of the pipe)."""
+    sys.stdout.buffer.write(_FRAME.pack(len(data)) + data)
+    sys.stdout.buffer.flush()
+
+
+def _write_from_pipe(argv: list[str]) -> int:
+    """The child of ``WriterProcess`` (argv: path, vehicle, chunk size, flush period, schema
+    folders): write what arrives on stdin until told to finish or until stdin closes, then
+    answer on stdout. Ctrl-C is left to the parent, which then finishes the file through here."""
+    import signal
+
+    import msgspec
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    path, vehicle, chunk_size, flush_period, *schema_dirs = argv
+    decode = msgspec.msgpack.Decoder().decode
+    encode = msgspec.msgpack.Encoder().encode
+    source = sys.stdin.buffer
+    log = None
+    try:
+        registry = Registry([Path(d) for d in schema_dirs])
+        log = McapLog(Path(path), registry, vehicle, int(chunk_size), float(flush_period))
+        _write_frame(encode({"ready": True}))
+        extra: dict[str, Any] = {}
+        while (frame := _read_frame(source)) is not None:
+            message = decode(frame)
+            if message[0] == "w":
+                log.write_many(message[1])
+            elif message[0] == "m":
+                log.metadata(message[1], message[2])
+            else:
+                extra = message[1]
+                break
+        log.finish(extra)
+        reply = {
+            "count": log.count,
+            "seq_gaps": log.seq_gaps,
+            "first_seq": log.first_seq,
+            "last_seq": log.last_seqs(),
+        }
+    except Exception as error:  # sent to the parent, which raises it
+        reply = {"error": f"{type(error).__name__}: {error}"}
+        if log is not None and not log.finished:
+            try:
+                log.finish()
+            except Exception:  # the first error is the one to report
+                pass
+    try:
+        _write_frame(encode(reply))
+    except (BrokenPipeError, ConnectionResetError):
+        pass
+    return 0 if "error" not in reply else 1
+
+
+if __name__ == "__main__":
+    sys.exit(_write_from_pipe(sys.argv[1:]))

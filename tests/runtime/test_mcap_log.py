@@ -3,10 +3,16 @@ readable back with the mcap library."""
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
 from mcap.reader import make_reader
 
 from runtime.codec import Registry
-from runtime.mcap_log import McapLog
+from runtime.mcap_log import McapLog, WriterProcess
 
 REGISTRY = Registry()
 
@@ -43,3 +49,63 @@ def test_the_file_reads_back_with_its_index(tmp_path):
     assert times == sorted(times)
     assert {c.topic for _, c, _ in messages} == {"nav/state", "sensors/gyro", "stats/vehicle"}
     assert messages[-1][2].sequence == 599
+
+
+def write_through(log, count: int = 600) -> None:
+    """``count`` messages on three channels through ``log`` (McapLog or WriterProcess)."""
+    for k in range(count):
+        topic = ("nav/state", "sensors/gyro", "stats/vehicle")[k % 3]
+        t = 1_000_000_000 + k * 20_000_000
+        data = REGISTRY.encode("demo.Signal", {"value": k / 7}, t, k)
+        log.write_many([(topic, "demo.Signal", data, t, t, k // 3 + (5 if k == 598 else 0))])
+
+
+def test_the_writer_process_writes_the_file_mcap_log_writes(tmp_path):
+    here = McapLog(tmp_path / "here.mcap", REGISTRY, "sirene", chunk_size=2048, flush_period=1e9)
+    there = WriterProcess(tmp_path / "there.mcap", [], "sirene", chunk_size=2048, flush_period=1e9)
+    for log in (here, there):
+        log.metadata("run", {"seed": 3, "nodes": ["a", "b"]})
+        write_through(log)
+        log.finish({"note": "test"})
+    assert (tmp_path / "there.mcap").read_bytes() == (tmp_path / "here.mcap").read_bytes()
+    assert there.count == here.count == 600
+    assert there.seq_gaps == here.seq_gaps == {"sensors/gyro": 5}
+    assert there.last_seqs() == here.last_seqs()
+
+
+def test_a_path_the_writer_cannot_open_fails_at_once_with_its_name(tmp_path):
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(OSError, match=r"taken: IsADirectoryError"):
+        WriterProcess(tmp_path / "taken", [], "sirene")
+
+
+KILLED = """
+import os, signal, sys
+from runtime.codec import Registry
+from runtime.mcap_log import WriterProcess
+registry = Registry()
+log = WriterProcess(sys.argv[1], [], "sirene", flush_period=1e9)
+for k in range(300):
+    t = 1_000_000_000 + k * 20_000_000
+    data = registry.encode("demo.Signal", {"value": k}, t, k)
+    log.write_many([("nav/state", "demo.Signal", data, t, t, k)])
+log.metadata("handed over", {"messages": 300})
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_killed_run_leaves_a_finished_file_with_all_it_handed_over(tmp_path):
+    path = tmp_path / "killed.mcap"
+    done = subprocess.run([sys.executable, "-c", KILLED, str(path)], check=False, timeout=60)
+    assert done.returncode == -signal.SIGKILL
+    deadline = time.monotonic() + 20
+    summary = None
+    while summary is None and time.monotonic() < deadline:
+        with open(path, "rb") as f:
+            try:
+                summary = make_reader(f).get_summary()
+            except Exception:  # not finished yet
+                summary = None
+        time.sleep(0.1)
+    assert summary is not None, "the writer did not finish the file after its parent died"
+    assert summary.statistics.message_count == 300
