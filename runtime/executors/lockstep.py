@@ -160,11 +160,14 @@ class Lockstep:
         self.step_timeout = stack.config["clock"]["step_timeout"]
         self._own = keys.progress(host.vehicle, host.name)
         self._pub = transport.reliable_publisher(host.session, self._own)
-        self._sub = (  # every process's: a marker names its nodes, wherever they run
-            host.session.declare_subscriber(keys.progresses(host.vehicle), self._on_marker)
-            if self.remote
-            else None
-        )
+        process_of = stack.process_of()
+        senders = {process_of[n] for n in self.remote} | set(self.remote)
+        self._subs = [
+            host.session.declare_subscriber(keys.progress(host.vehicle, p), self._on_marker)
+            for p in sorted(senders)
+        ]
+        """Markers only from the processes of the nodes waited for (a node run alone, by
+        ``hil node NAME``, is a process named after it): a marker names its nodes."""
         host.on_stop.append(self._wake)
 
     def _on_marker(self, sample: zenoh.Sample) -> None:
