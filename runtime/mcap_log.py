@@ -7,14 +7,17 @@ chunk, with its message index, is already on disk and readable.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import select
+import signal
 import struct
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -236,7 +239,9 @@ class WriterProcess:
         self._decode = msgspec.msgpack.Decoder().decode
         argv = [sys.executable, "-m", "runtime.mcap_log", str(self.path), vehicle]
         argv += [str(chunk_size), repr(flush_period), *(str(d) for d in schema_dirs)]
-        self._child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self._child = subprocess.Popen(  # a session of its own: Ctrl-C is for this process
+            argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True
+        )
         self._to_child = self._child.stdin.fileno()  # type: ignore[union-attr]
         _widen(self._to_child)
         self._from_child = self._child.stdout  # type: ignore[union-attr]
@@ -275,13 +280,13 @@ class WriterProcess:
         pending = self._pending
         pending.extend(messages)
         if len(pending) >= self._batch or time.monotonic() - self._last_send >= self._wall_period:
-            self._send(("w", pending))
-            pending.clear()
+            self._flush_pending()
 
     def metadata(self, name: str, values: dict[str, Any]) -> None:
         """Write a metadata record after the messages queued so far."""
         self._flush_pending()
-        self._send(("m", name, values))
+        with _interrupts_held():
+            self._send(("m", name, values))
 
     def last_seqs(self) -> dict[str, int]:
         return dict(self._last_seq)
@@ -294,7 +299,8 @@ class WriterProcess:
         self.finished = True
         try:
             self._flush_pending()
-            self._send(("f", extra or {}))
+            with _interrupts_held():
+                self._send(("f", extra or {}))
             reply = self._receive()
         finally:
             self._child.stdin.close()  # type: ignore[union-attr]
@@ -310,17 +316,18 @@ class WriterProcess:
         self._last_seq = reply["last_seq"]
 
     def _flush_pending(self) -> None:
+        """Hand the queue over and empty it, both or neither (see ``_interrupts_held``)."""
         if self._pending:
-            self._send(("w", self._pending))
-            self._pending.clear()
+            with _interrupts_held():
+                self._send(("w", self._pending))
+                self._pending.clear()
 
     def _send(self, message: tuple) -> None:
         if select.select([self._from_child], [], [], 0)[0]:
             self._receive()  # before finish the child only speaks to report an error
         data = self._encode(message)
         try:
-            os.write(self._to_child, _FRAME.pack(len(data)))
-            view = memoryview(data)
+            view = memoryview(_FRAME.pack(len(data)) + data)
             while view:
                 view = view[os.write(self._to_child, view) :]
         except (BrokenPipeError, ConnectionResetError):
@@ -342,6 +349,27 @@ class WriterProcess:
 PIPE_SIZE = 1 << 20
 """Bytes the pipe to the writer child holds (Linux' default limit for a user): room for
 seconds of a run, so that a child the scheduler holds back does not hold back the run."""
+
+
+@contextlib.contextmanager
+def _interrupts_held() -> Iterator[None]:
+    """Hold Ctrl-C back while a frame goes into the pipe and the queue is emptied: raised
+    there, it would leave half a frame or a batch sent twice. SIGINT's handler is swapped
+    for one that only takes note (a signal already pending then lands there too), and the
+    previous handler gets the signal once the frame is in."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[Any] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught and callable(previous):
+            previous(signal.SIGINT, caught[0])
+        elif caught and previous == signal.SIG_DFL:
+            os.kill(os.getpid(), signal.SIGINT)
 
 
 def _widen(fd: int) -> None:
@@ -378,8 +406,6 @@ def _write_from_pipe(argv: list[str]) -> int:
     """The child of ``WriterProcess`` (argv: path, vehicle, chunk size, flush period, schema
     folders): write what arrives on stdin until told to finish or until stdin closes, then
     answer on stdout. Ctrl-C is left to the parent, which then finishes the file through here."""
-    import signal
-
     import msgspec
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -58,7 +58,7 @@ def test_ctrl_c_on_hil_sim_finishes_the_recording(tmp_path: Path) -> None:
     """Ctrl-C reaches the whole foreground group, the MCAP writer child included: the child
     leaves it to ``hil sim``, which hands over what it stepped and has the file finished."""
     path = tmp_path / "interrupted.mcap"
-    argv = ["sim", str(DEMO), "--duration", "1e5", "--set", "nodes.sink.stop_after=1e5"]
+    argv = ["sim", str(DEMO), "--duration", "100000", "--set", "nodes.sink.stop_after=100000"]
     sim = subprocess.Popen(
         [*hil_argv(), *argv, "--record", str(path)],
         cwd=tmp_path,
