@@ -181,6 +181,9 @@ class Binding:
         self.last_step_ns: int | None = None
         """Run time of the last step [ns]."""
         self._has_origin = False
+        self.phase_s = 0.0
+        """Wall time [s] from a tick's deadline to this node's own (real time: its phase in
+        the process, see runtime/executors/realtime.py): its outputs leave that much later."""
 
     @property
     def epoch_ns(self) -> int:
@@ -272,7 +275,7 @@ class Binding:
         self._lateness.append(lateness_s)
         self._durations.append(duration)
         if self._has_origin:
-            self._ages.append((t_abs - self.origin) / NS + lateness_s + duration)
+            self._ages.append((t_abs - self.origin) / NS + self.phase_s + lateness_s + duration)
 
     def _out_type(self, topic: str) -> str:
         type_name = self.out_types.get(topic)

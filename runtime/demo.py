@@ -6,13 +6,16 @@ They are used by the runtime's tests and by ``configs/demo.yaml``.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping
 
 from runtime.node import Node, NodeSpec
 
 
 class Source(Node):
-    """A sine of ``frequency`` [Hz] plus seeded Gaussian noise of standard deviation ``noise``."""
+    """A sine of ``frequency`` [Hz] plus seeded Gaussian noise of standard deviation ``noise``;
+    each step holds the CPU for ``busy`` [s] of wall time first (a slow step, for tests of the
+    real-time executor; the output does not depend on it)."""
 
     PARAMS = {
         "type": "object",
@@ -20,6 +23,7 @@ class Source(Node):
             "rate": {"type": "number", "exclusiveMinimum": 0, "default": 50},
             "frequency": {"type": "number", "minimum": 0, "default": 0.5},
             "noise": {"type": "number", "minimum": 0, "default": 0.1},
+            "busy": {"type": "number", "minimum": 0, "maximum": 1, "default": 0},
         },
     }
 
@@ -30,6 +34,10 @@ class Source(Node):
         self.noise = self.rng("noise")
 
     def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
+        if self.params["busy"]:
+            until = time.perf_counter() + self.params["busy"]
+            while time.perf_counter() < until:
+                pass
         clean = math.sin(2 * math.pi * self.params["frequency"] * t)
         return {"signal/raw": {"value": clean + self.params["noise"] * float(self.noise.normal())}}
 

@@ -1,9 +1,20 @@
 """Executor 3: real time over Zenoh (also warped): a process steps on absolute deadlines
 ``epoch + k * base / warp`` (drift-free, never sleep(period)), where ``base`` is the greatest
-common divisor of its nodes' periods; at each deadline its due nodes step one after the other in
-config order (the order of ``hil sim``), in one thread, so nodes of one process never contend
-for the interpreter. Each node measures its own lateness against the deadline; ticks a process
-had to skip are counted as overruns of every node that was due in them."""
+common divisor of its nodes' periods; at tick k its due nodes step one after the other in config
+order (the order of ``hil sim``), in one thread, so nodes of one process never contend for the
+interpreter.
+
+Each node of a process has its own deadline in the tick: node i of n (config order) steps at
+``phase_i = i / n * PHASE_SPREAD * base / warp`` after the tick's deadline (evenly spaced over
+the first half of the base period: the plant's vehicle, thrusters and sensors at 0, 3.3 and
+6.7 ms of 20 ms), so a later node's lateness no longer holds the earlier nodes' steps, only
+what they overrun of their slot. The phase is wall time only: the step of tick k still runs at
+run time ``k * base``, sees the latest inputs stamped before it and stamps its outputs with it
+(the semantics of ``hil sim`` and lockstep, which have no phases), the order within a tick
+stays config order, and a node's data age (``age_*`` in ``stats/<node>``) counts its phase,
+since its outputs leave that much after their stamp. Each node measures its lateness (the
+period error in ``stats/<node>``) against its own deadline; ticks a process had to skip (it
+woke a whole base period or more behind) are counted as overruns of every node due in them."""
 
 from __future__ import annotations
 
@@ -14,10 +25,19 @@ from runtime.executors import EXIT_OK
 from runtime.node import NS
 from runtime.process import ProcessHost, query_info
 
+PHASE_SPREAD = 0.5
+"""The nodes of a process start within this fraction of its base period, evenly spaced: the
+last one still has half a period for its step and its messages to reach other processes."""
+
 
 def due_in(first: int, count: int, every: int) -> int:
     """How many of the ticks ``first .. first + count - 1`` are multiples of ``every``."""
     return (first + count - 1) // every - (first - 1) // every if count > 0 else 0
+
+
+def phases(count: int, wall_base_ns: float) -> list[float]:
+    """Wall offset [ns] of each of ``count`` nodes of a process after its tick's deadline."""
+    return [i * PHASE_SPREAD * wall_base_ns / count for i in range(count)]
 
 
 def serve(host: ProcessHost) -> None:
@@ -28,16 +48,21 @@ def serve(host: ProcessHost) -> None:
     base = math.gcd(*(b.period_ns for b in bindings))
     every = [b.period_ns // base for b in bindings]
     wall_base = base / warp
+    offsets = phases(len(bindings), wall_base)
+    for binding, offset in zip(bindings, offsets, strict=True):
+        binding.phase_s = offset / NS
+    schedule = list(zip(bindings, every, offsets, strict=True))
     now = time.time_ns()
     k = max(0, int(-(-(now - epoch_wall) * warp // base))) if now > epoch_wall else 0
     while not host.stop.is_set():
-        deadline = epoch_wall + k * wall_base
-        delay = (deadline - time.time_ns()) / NS
-        if delay > 0 and host.stop.wait(delay):
-            break
-        for binding, n in zip(bindings, every, strict=True):
+        tick = epoch_wall + k * wall_base
+        for binding, n, offset in schedule:
             if k % n:
                 continue
+            deadline = tick + offset
+            delay = (deadline - time.time_ns()) / NS
+            if delay > 0 and host.stop.wait(delay):
+                return
             lateness = (time.time_ns() - deadline) / NS
             host.step(binding, int(k * base), lateness)
             node = binding.node
