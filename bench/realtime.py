@@ -6,7 +6,11 @@ the run goes on; a process of several nodes, e.g. ``plant``, has a row of its ow
 
     python bench/realtime.py [--duration 60] [--processes config|per-node] [--json]
 
-Jitter is the wake-up lateness of each step against its absolute deadline (the period error).
+Jitter is the wake-up lateness of each step against its absolute deadline (the period error):
+the tick's deadline plus the node's phase in its process (runtime/executors/realtime.py; the
+phase column). Overruns are the ticks a process skipped because it woke a whole base period or
+more behind (a stall of the machine or a step longer than the period), counted for every node
+that was due in them, over the whole run.
 Each node publishes one stats window per second of run time; the table gives the median over
 windows of the p50, the median and the worst window of the p99, and the largest lateness seen.
 CPU share is CPU seconds (user + system) per wall second of one core, over a window from 5 s
@@ -68,6 +72,22 @@ def summarize(stats: dict[str, list[dict]]) -> list[dict[str, Any]]:
     return rows
 
 
+def phases_ms(processes: str) -> dict[str, float]:
+    """The phase of each node in its process [ms], as the real-time executor computes it."""
+    from runtime.config import PER_NODE, load, per_node
+    from runtime.executors.realtime import phases
+
+    stack = load(ROOT / "configs" / f"{CONFIG}.yaml")
+    if processes == PER_NODE:
+        per_node(stack)
+    slot = stack.config["clock"]["slot"]
+    out = {}
+    for members in stack.processes().values():
+        periods = [stack.nodes[name].period_ns for name in members]
+        out.update(zip(members, (1e3 * p for p in phases(periods, 1.0, slot)), strict=True))
+    return out
+
+
 def measure(duration: float, processes: str = "config") -> dict[str, Any]:
     folder = Path(tempfile.mkdtemp(prefix="bench-realtime-"))
     path = folder / "run.mcap"
@@ -96,8 +116,10 @@ def measure(duration: float, processes: str = "config") -> dict[str, Any]:
         raise RuntimeError(f"hil up exited {popen.returncode}:\n{output[-2000:]}")
     stats, meta = read_stats(path)
     rows = summarize(stats)
+    phase = phases_ms(processes)
     for row in rows:
         row.update(cpu.get(row["node"], {}))
+        row["phase_ms"] = phase.get(row["node"])
     named = {row["node"] for row in rows}
     for name in sorted(set(cpu) - named):  # a process of several nodes, the orchestrator...
         rows.append({"node": name, **cpu[name]})
@@ -139,6 +161,7 @@ def render(result: dict[str, Any]) -> str:
     cols = [
         ("node", "process"),
         ("rate_hz", "rate [Hz]"),
+        ("phase_ms", "phase [ms]"),
         ("jitter_p50_ms", "jitter p50 [ms]"),
         ("jitter_p99_ms", "p99 median win [ms]"),
         ("jitter_p99_worst_ms", "p99 worst win [ms]"),
@@ -152,7 +175,10 @@ def render(result: dict[str, Any]) -> str:
         ("peak_rss_mb", "peak RSS [MB]"),
     ]
     targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
-    note = "data age behind thrusters/cmd = the controller row's age columns"
+    note = (
+        "data age behind thrusters/cmd = the controller row's age columns; overruns = ticks a"
+        " process skipped, a base period or more behind (a stall or a step over the period)"
+    )
     return f"{head}\n{table(result['rows'], cols, 3)}\n{note}\ntargets: {targets}"
 
 

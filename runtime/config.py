@@ -39,6 +39,7 @@ RUNTIME_SCHEMA: dict = {
                 "start_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 30.0},
                 "step_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 10.0},
                 "stats_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
+                "slot": {"type": "number", "minimum": 0, "default": 0.002},
             },
         },
         "vehicle": {

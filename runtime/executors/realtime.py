@@ -4,30 +4,33 @@ common divisor of its nodes' periods; at tick k its due nodes step one after the
 order (the order of ``hil sim``), in one thread, so nodes of one process never contend for the
 interpreter.
 
-Each node of a process has its own deadline in the tick: node i of n (config order) steps at
-``phase_i = i / n * PHASE_SPREAD * base / warp`` after the tick's deadline (evenly spaced over
-the first half of the base period: the plant's vehicle, thrusters and sensors at 0, 3.3 and
-6.7 ms of 20 ms), so a later node's lateness no longer holds the earlier nodes' steps, only
-what they overrun of their slot. The phase is wall time only: the step of tick k still runs at
-run time ``k * base``, sees the latest inputs stamped before it and stamps its outputs with it
-(the semantics of ``hil sim`` and lockstep, which have no phases), the order within a tick
-stays config order, and a node's data age (``age_*`` in ``stats/<node>``) counts its phase,
-since its outputs leave that much after their stamp. Each node measures its lateness (the
-period error in ``stats/<node>``) against its own deadline; ticks a process had to skip (it
-woke a whole base period or more behind) are counted as overruns of every node due in them."""
+Each node of a process has its own deadline in the tick, its phase: node i (config order) steps
+``i * slot`` after the tick's deadline, ``slot`` being ``clock.slot`` (wall time, default 2 ms,
+room for a step and its publishes) or less, so that every phase lies in the first half of the
+base period (``PHASE_SPREAD``): the plant's vehicle, thrusters and sensors at 0, 2 and 4 ms of
+their 20 ms tick. A later node's lateness then no longer holds the earlier nodes' steps, only
+what they overrun of their slot (``clock.slot: 0`` steps them all at the tick's deadline). The
+phase is wall time only: the step of tick k still runs at run time ``k * base``, sees the latest
+inputs stamped before it and stamps its outputs with it (the semantics of ``hil sim`` and
+lockstep, which have no phases), the order within a tick stays config order, and a node's data
+age (``age_*`` in ``stats/<node>``) counts its phase, since its outputs leave that much after
+their stamp. Each node measures its lateness (the period error in ``stats/<node>``) against its
+own deadline; ticks a process had to skip (it woke a whole base period or more behind) are
+counted as overruns of every node due in them."""
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 from runtime.executors import EXIT_OK
 from runtime.node import NS
 from runtime.process import ProcessHost, query_info
 
 PHASE_SPREAD = 0.5
-"""The nodes of a process start within this fraction of its base period, evenly spaced: the
-last one still has half a period for its step and its messages to reach other processes."""
+"""The phases of a process lie within this fraction of its base period: the last node still
+has half a period for its step and for its messages to reach the other processes."""
 
 
 def due_in(first: int, count: int, every: int) -> int:
@@ -35,9 +38,12 @@ def due_in(first: int, count: int, every: int) -> int:
     return (first + count - 1) // every - (first - 1) // every if count > 0 else 0
 
 
-def phases(count: int, wall_base_ns: float) -> list[float]:
-    """Wall offset [ns] of each of ``count`` nodes of a process after its tick's deadline."""
-    return [i * PHASE_SPREAD * wall_base_ns / count for i in range(count)]
+def phases(periods_ns: Sequence[int], warp: float, slot_s: float) -> list[float]:
+    """Wall offset [s] after a tick's deadline of each node of a process (their periods in
+    config order): ``i * slot_s``, the slot shrunk to fit the phases in ``PHASE_SPREAD``."""
+    wall_base_s = math.gcd(*periods_ns) / warp / NS
+    slot = min(slot_s, PHASE_SPREAD * wall_base_s / len(periods_ns))
+    return [i * slot for i in range(len(periods_ns))]
 
 
 def serve(host: ProcessHost) -> None:
@@ -48,10 +54,11 @@ def serve(host: ProcessHost) -> None:
     base = math.gcd(*(b.period_ns for b in bindings))
     every = [b.period_ns // base for b in bindings]
     wall_base = base / warp
-    offsets = phases(len(bindings), wall_base)
-    for binding, offset in zip(bindings, offsets, strict=True):
-        binding.phase_s = offset / NS
-    schedule = list(zip(bindings, every, offsets, strict=True))
+    slot = float(host.stack.config["clock"]["slot"])
+    offsets = phases([b.period_ns for b in bindings], warp, slot)
+    for binding, phase in zip(bindings, offsets, strict=True):
+        binding.phase_s = phase
+    schedule = [(b, n, phase * NS) for b, n, phase in zip(bindings, every, offsets, strict=True)]
     now = time.time_ns()
     k = max(0, int(-(-(now - epoch_wall) * warp // base))) if now > epoch_wall else 0
     while not host.stop.is_set():

@@ -1,9 +1,9 @@
 """In real time each node of a process steps on its own deadline (its phase in the tick).
 
-``hil up demo --clock realtime`` with source, filter and sink in one process and a source that
-holds the CPU for 2 ms per step: the filter (phase 3.3 ms of the 20 ms tick) and the sink
-(6.7 ms) report a wake-up lateness that does not hold the source's step, each still steps at
-its rate, after the source in the tick, and its data age counts its phase.
+``hil up demo --clock realtime`` with source, filter and sink in one process, a source that
+holds the CPU for 1.5 ms per step and ``clock.slot`` 3 ms: the filter (phase 3 ms of the 20 ms
+tick) and the sink (6 ms) report a wake-up lateness that does not hold the source's step, each
+still steps at its rate, after the source in the tick, and its data age counts its phase.
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from runtime.node import NS
 pytestmark = pytest.mark.slow
 
 DURATION_S = 6
-BUSY_S = 0.002
+BUSY_S = 0.0015
+SLOT_S = 0.003
 TICK_S = 0.02
 """The process's base period: gcd of source and filter (50 Hz) and sink (10 Hz)."""
 
@@ -28,14 +29,17 @@ def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_pat
     done = run_hil(
         "up", str(DEMO), "--clock", "realtime", "--duration", str(DURATION_S),
         "--set", "processes.chain=[source, filter, sink]", "--set", f"nodes.source.busy={BUSY_S}",
-        "--set", "nodes.sink.stop_after=1000", "--record", str(out), *listen(port),
+        "--set", f"clock.slot={SLOT_S}", "--set", "nodes.sink.stop_after=1000",
+        "--record", str(out), *listen(port),
         cwd=tmp_path, timeout=DURATION_S + 60,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
     rec = read_mcap(out)
-    offsets = [offset / NS for offset in phases(3, TICK_S * NS)]
-    phase = dict(zip(("source", "filter", "sink"), offsets, strict=True))
-    assert 0 == phase["source"] < BUSY_S < phase["filter"] < phase["sink"] < TICK_S / 2
+    periods = [round(TICK_S * NS), round(TICK_S * NS), round(5 * TICK_S * NS)]
+    phase = dict(zip(("source", "filter", "sink"), phases(periods, 1.0, SLOT_S), strict=True))
+    assert phase == {"source": 0, "filter": SLOT_S, "sink": 2 * SLOT_S}
+    assert phases(periods, 1.0, 0.004) == pytest.approx([0, TICK_S / 6, TICK_S / 3])  # capped
+    assert phases(periods, 10.0, SLOT_S) == pytest.approx([0, TICK_S / 60, TICK_S / 30])  # warp
 
     stats = {node: rec.decoded(f"stats/{node}")[1:] for node in phase}  # after the first window
     lines = []
