@@ -69,6 +69,7 @@ def test_the_good_stack_loads_with_defaults(tmp_path):
         ("seed: 3", "seed: -3", "seed", "expected >= 0"),
         ("seed: 3", "seed: 1.5", "seed", "expected an integer"),
         ("duration: 1}", "duration: 0}", "clock.duration", "expected > 0"),
+        ("duration: 1}", "duration: 1, slot: -0.001}", "clock.slot", "expected >= 0"),
         ("mode: lockstep", "mode: warp=0", "clock.mode", "warp=N"),
         ("mode: lockstep", "mode: fast", "clock.mode", "expected lockstep"),
         ('"runtime.demo:Sink"', '"runtime.demo:Nope"', "nodes.sink.type", "not a Node class"),
