@@ -341,6 +341,8 @@ class WriterProcess:
             code = self._child.poll()
             raise OSError(f"{self.path}: the MCAP writer process ended (exit {code})")
         reply = self._decode(data)
+        if "errno" in reply:  # an OSError in the child: the same error here
+            raise OSError(reply["errno"], reply["error"], reply.get("filename"))
         if "error" in reply:
             raise OSError(f"{self.path}: {reply['error']}")
         return reply
@@ -437,6 +439,8 @@ def _write_from_pipe(argv: list[str]) -> int:
         }
     except Exception as error:  # sent to the parent, which raises it
         reply = {"error": f"{type(error).__name__}: {error}"}
+        if isinstance(error, OSError) and error.errno is not None:
+            reply = {"errno": error.errno, "error": error.strerror, "filename": error.filename}
         if log is not None and not log.finished:
             try:
                 log.finish()

@@ -9,6 +9,7 @@ import sys
 import time
 
 import pytest
+from hil_testkit import DEMO, hil_argv
 from mcap.reader import make_reader
 
 from runtime.codec import Registry
@@ -75,8 +76,17 @@ def test_the_writer_process_writes_the_file_mcap_log_writes(tmp_path):
 
 def test_a_path_the_writer_cannot_open_fails_at_once_with_its_name(tmp_path):
     (tmp_path / "taken").mkdir()
-    with pytest.raises(OSError, match=r"taken: IsADirectoryError"):
+    with pytest.raises(IsADirectoryError) as raised:
         WriterProcess(tmp_path / "taken", [], "sirene")
+    assert raised.value.filename == str(tmp_path / "taken")
+    done = subprocess.run(
+        [*hil_argv(), "sim", str(DEMO), "--duration", "1", "--record", str(tmp_path / "taken")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [f"hil: {tmp_path / 'taken'}: Is a directory"]
 
 
 KILLED = """
