@@ -171,8 +171,9 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from runtime.codec import Registry
     from runtime.executors import inprocess
-    from runtime.mcap_log import WriterProcess
+    from runtime.mcap_log import McapLog, WriterProcess
     from runtime.recorder import run_metadata
 
     args.clock = "inprocess"
@@ -186,15 +187,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if args.epoch_ns is not None
         else stack.config["clock"].get("epoch_ns", time.time_ns())
     )
-    recorder = None
+    recorder: McapLog | WriterProcess | None = None
     if path is not None:
-        recorder = WriterProcess(
-            path,
-            stack.schema_dirs(),
-            stack.vehicle,
-            stack.config["record"]["chunk_size"],
-            stack.config["record"]["flush_period"],
-        )
+        chunk, flush = stack.config["record"]["chunk_size"], stack.config["record"]["flush_period"]
+        if args.writer == "inline":
+            recorder = McapLog(path, Registry(stack.schema_dirs()), stack.vehicle, chunk, flush)
+        else:
+            recorder = WriterProcess(path, stack.schema_dirs(), stack.vehicle, chunk, flush)
         info = {"mode": "inprocess", "warp": 0, "epoch_ns": epoch}
         for name, values in run_metadata(stack, info).items():
             recorder.metadata(name, values)
@@ -525,6 +524,13 @@ def build_parser() -> argparse.ArgumentParser:
     stack_args(p)
     run_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument(
+        "--writer",
+        choices=["process", "inline"],
+        default="process",
+        help="write the MCAP in a child process, on another core (default), or in this one "
+        "(where every core runs a simulation of its own, as in a campaign)",
+    )
     p.set_defaults(func=cmd_sim)
 
     p = sub.add_parser("up", help="run the stack as processes over Zenoh (its processes: groups)")

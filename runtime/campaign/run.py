@@ -101,10 +101,11 @@ def figure(figures: Mapping[str, Any], dotted: str) -> Any:
 
 
 def _simulate(job: Job) -> int:
-    """``hil sim`` through its own parser and command function, in this process."""
+    """``hil sim`` through its own parser and command function, in this process, writing in
+    line: every core already runs a run of its own."""
     from runtime.cli import build_parser
 
-    args = build_parser().parse_args(["sim", *job.argv(), "--quiet"])
+    args = build_parser().parse_args(["sim", *job.argv(), "--quiet", "--writer", "inline"])
     return args.func(args)
 
 

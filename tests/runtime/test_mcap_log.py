@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from hil_testkit import DEMO, hil_argv
+from hil_testkit import DEMO, hil_argv, read_mcap
 from mcap.reader import make_reader
 
 from runtime.codec import Registry
@@ -119,3 +119,20 @@ def test_a_killed_run_leaves_a_finished_file_with_all_it_handed_over(tmp_path):
         time.sleep(0.1)
     assert summary is not None, "the writer did not finish the file after its parent died"
     assert summary.statistics.message_count == 300
+
+
+def test_hil_sim_records_the_same_messages_with_either_writer(tmp_path):
+    runs = {}
+    for writer in ("process", "inline"):
+        path = tmp_path / f"{writer}.mcap"
+        argv = ["sim", str(DEMO), "--record", str(path), "--epoch-ns", "1000", "--quiet"]
+        done = subprocess.run(
+            [*hil_argv(), *argv, "--writer", writer], capture_output=True, text=True, check=False
+        )
+        assert done.returncode == 0, done.stderr
+        runs[writer] = read_mcap(path)
+    process, inline = runs["process"], runs["inline"]
+    assert process.data_topics() == inline.data_topics() != []
+    for topic in process.data_topics():
+        assert process.payloads(topic) == inline.payloads(topic), topic
+    assert process.metadata["recording"] == inline.metadata["recording"]
