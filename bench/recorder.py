@@ -7,7 +7,7 @@ Topology (what ``hil up`` does): this process opens the router-mode session and 
 orchestrator (answers ``@clock/info``, sends ``@clock/finish`` with the last seq, reads the
 recorder's final acknowledgement); the recorder is a real ``hil record demo`` process; a
 separate load-generator process publishes demo.Signal on ``hil/demo/signal/raw`` with the
-runtime's encoding (``Registry.encode``) and attachment (``stamp:seq:origin``) through a
+runtime's encoding (``Registry.encode``) and attachment (stamp, seq, origin) through a
 ``reliable_publisher``, paced on absolute deadlines. All clients, loopback TCP, no multicast.
 
 A step passes when the MCAP holds every message, seq has zero gaps, the achieved rate (from

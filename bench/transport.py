@@ -5,8 +5,9 @@ against bare zenoh-python with the same payload size, measured side by side in o
                               [--topology router|peer] [--profile DIR] [--json]
 
 Runtime path, per hop: ``Registry.encode`` of a demo.Signal, ``reliable_publisher`` (BLOCK,
-reliable, application/json) ``put`` with the ``stamp:seq:origin`` attachment, the subscriber
-callback, ``parse_attachment`` and ``Binding.receive`` (decode + schema validation + buffer).
+reliable, application/json) ``put`` with the (stamp, seq, origin) attachment, the subscriber
+callback a node process declares (``process.wire_reader``: ``parse_attachment`` and
+``Binding.receive``, i.e. decode + schema validation + buffer).
 Bare path: the same bytes, a BLOCK + reliable publisher, a callback that touches the payload.
 
 Every endpoint is its own process (multiprocessing ``spawn``); sessions open inside the
@@ -231,23 +232,21 @@ def receiver(kind: str, topology: str, port: int, messages: int, ready, out) -> 
     done = threading.Event()
     state = {"n": 0, "first": 0.0, "last": 0.0}
     if kind == "runtime":
-        from runtime.codec import parse_attachment
+        from runtime.process import wire_reader
 
         _, binding = _runtime_bits("filter")
-        receive = binding.receive
+        on_wire = wire_reader(PING, [binding])
         buffer = binding.buffers[PING]
 
         def on_data(sample) -> None:  # type: ignore[no-untyped-def]
-            extra = sample.attachment
-            header = parse_attachment(extra.to_bytes() if extra is not None else None)
-            receive(PING, sample.payload.to_bytes(), header[2] if header else None)
+            on_wire(sample)
             n = state["n"] = state["n"] + 1
             now = time.perf_counter()
             if n == 1:
                 state["first"] = now
             state["last"] = now
-            if n % 1000 == 0:
-                buffer.latest_before(header[0] + 1 if header else 0)
+            if n % 1000 == 0:  # what a node's step does: keep only the latest before now
+                buffer.latest_before(time.time_ns())
             if n >= messages:
                 done.set()
 

@@ -161,10 +161,13 @@ class Binding:
         self.period_ns = node.period_ns
         self.buffers = {topic: InputBuffer() for topic in node.inputs}
         self.types = {topic: port.type for topic, port in node.inputs.items()}
+        self._decoders = {
+            topic: registry.decoder(type_name) for topic, type_name in self.types.items()
+        }
         self.out_types = {topic: port.type for topic, port in node.outputs.items()}
         self.seq = {topic: 0 for topic in node.outputs}
         self.rejects = RejectCounter(node.name)
-        self._mutex = threading.RLock()
+        self._mutex = threading.Lock()
         self.lock = threading.Condition(self._mutex)
         self._waiters = self.lock._waiters  # type: ignore[attr-defined]
         """The threads waiting on ``lock``: a new message wakes them only when there are some."""
@@ -197,10 +200,10 @@ class Binding:
 
     def receive(self, topic: str, data: bytes, origin: int | None = None) -> dict | None:
         """Decode and buffer one input message; a bad one is counted and dropped."""
-        type_name = self.types.get(topic)
-        if type_name is None:
+        decode = self._decoders.get(topic)
+        if decode is None:
             return None
-        message = self.registry.decode(type_name, data)
+        message = decode(data)
         if isinstance(message, Reject):
             with self.lock:
                 self.rejects.add(topic, message)
@@ -391,6 +394,8 @@ def deliver_encoded(
     if not readers:
         return
     message = readers[0].receive(topic, data, origin)
+    if len(readers) == 1:
+        return
     for reader in readers[1:]:
         if message is None:
             reader.receive(topic, data, origin)

@@ -8,13 +8,16 @@ count and log it.
 The hot path is msgspec: its JSON parser and a type generated from each schema at load time
 (``schema.fast_type``) check a message in compiled code. Whatever it refuses goes through the
 reference path (``json`` and ``schema.compile_schema``), which decides and names the reason, so
-the rejection rules and their reasons are the reference's, whatever the fast path does.
+the rejection rules and their reasons are the reference's, whatever the fast path does. The
+encoder checks only what is its own to refuse (NaN and inf, which msgspec would write as
+``null``); the schema is the readers' to check, once.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import cached_property
@@ -130,6 +133,7 @@ class Registry:
 
     def __init__(self, folders: Iterable[Path] = ()) -> None:
         self.types: dict[str, MessageType] = {}
+        self._decoders: dict[str, Callable[[bytes], dict | Reject]] = {}
         for folder in [builtin_schema_dir(), *folders]:
             self.load_folder(Path(folder))
 
@@ -155,6 +159,7 @@ class Registry:
         text = text or json.dumps(schema).encode()
         kind = MessageType(name, schema, text, check, envelope)
         self.types[name] = kind
+        self._decoders.pop(name, None)
         return kind
 
     def get(self, name: str) -> MessageType:
@@ -168,9 +173,10 @@ class Registry:
         """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
         if not kind.envelope:
             return payload
-        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        sec, nsec = divmod(t_ns, NS)
+        stamp = {"sec": sec, "nsec": nsec}
         message = {"stamp": stamp, "seq": seq, **payload}
-        if "stamp" in payload or "seq" in payload:
+        if len(message) != len(payload) + 2:  # the payload had its own stamp or seq: ours win
             message["stamp"], message["seq"] = stamp, seq
         return message
 
@@ -191,32 +197,51 @@ class Registry:
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
         NaN/inf raise ValueError. A message that fails its schema is still encoded (the
-        readers' decoders reject and count it)."""
-        kind = self.types[type_name]
-        message = self.message(kind, payload, t_ns, seq)
-        if kind.fast_check is not None:
-            try:
-                data = _fast_encode(message)
-                kind.fast_check(data)
+        readers' decoders reject and count it).
+
+        msgspec writes NaN and inf as ``null``, and no schema admits a null: bytes without one
+        held neither and are final; the others (a null, or a string holding the word) take the
+        reference encoder, which raises on NaN/inf."""
+        message = self.message(self.types[type_name], payload, t_ns, seq)
+        try:
+            data = _fast_encode(message)
+        except _FAST_ERRORS:
+            pass
+        else:
+            if b"null" not in data:
                 return data
-            except _FAST_ERRORS:
-                pass
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
         """The validated message, or a Reject saying why not."""
-        if len(data) > MAX_PAYLOAD:
-            return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
+        decode = self._decoders.get(type_name) or self.decoder(type_name)
+        return decode(data)
+
+    def decoder(self, type_name: str) -> Callable[[bytes], dict | Reject]:
+        """``decode`` bound to one type (built once per type): what a reader calls per message."""
+        decode = self._decoders.get(type_name)
+        if decode is not None:
+            return decode
         kind = self.types.get(type_name)
-        if kind is None:
-            return Reject("unknown-type", type_name)
-        if kind.fast_check is not None:
-            try:
-                kind.fast_check(data)
-                return _fast_decode(data)
-            except _FAST_ERRORS:
-                pass
-        return self._decode_reference(kind, data)
+        fast_check = kind.fast_check if kind is not None else None
+        reference = self._decode_reference
+
+        def decode(data: bytes) -> dict | Reject:
+            if len(data) > MAX_PAYLOAD:
+                return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
+            if kind is None:
+                return Reject("unknown-type", type_name)
+            if fast_check is not None:
+                try:
+                    fast_check(data)
+                    return _fast_decode(data)
+                except _FAST_ERRORS:
+                    pass
+            return reference(kind, data)
+
+        if kind is not None:
+            self._decoders[type_name] = decode
+        return decode
 
     def _decode_reference(self, kind: MessageType, data: bytes) -> dict | Reject:
         """The reference decoder: what it accepts is valid, what it rejects it names."""
@@ -238,22 +263,22 @@ class Registry:
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
 
 
-def attachment(t_ns: int, seq: int, origin: int) -> bytes:
-    """The transport attachment of every message: ``<stamp ns>:<seq>:<origin ns>``."""
-    return b"%d:%d:%d" % (t_ns, seq, origin)
+ATTACHMENT = struct.Struct("<QQQ")
+"""The transport attachment of every message: stamp [ns], seq and origin [ns], three unsigned
+64-bit little-endian integers (24 bytes), packed and read in one C call each."""
+
+attachment: Callable[[int, int, int], bytes] = ATTACHMENT.pack
+"""``attachment(stamp_ns, seq, origin_ns)``: the attachment bytes of one message."""
+
+_unpack_attachment = ATTACHMENT.unpack
+_ATTACHMENT_SIZE = ATTACHMENT.size
 
 
 def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
     """(stamp [ns], seq, origin [ns]) from an attachment, or None when absent or malformed."""
-    if not data:
+    if data is None or len(data) != _ATTACHMENT_SIZE:
         return None
-    parts = data.split(b":")
-    if len(parts) != 3:
-        return None
-    stamp, seq, origin = parts
-    if stamp.isdigit() and seq.isdigit() and origin.isdigit():
-        return int(stamp), int(seq), int(origin)
-    return None
+    return _unpack_attachment(data)
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:

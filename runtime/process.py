@@ -16,6 +16,7 @@ import logging
 import signal
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -43,6 +44,18 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
                     return info
         time.sleep(INFO_POLL_S)
     raise TimeoutError(f"no clock from the orchestrator on {key} within {timeout:g} s")
+
+
+def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], None]:
+    """The subscriber callback of ``topic``: the origin from the attachment, the payload decoded
+    and buffered by ``readers`` (``deliver_encoded``)."""
+
+    def callback(sample: zenoh.Sample) -> None:
+        extra = sample.attachment
+        header = parse_attachment(extra.to_bytes() if extra is not None else None)
+        deliver_encoded(readers, topic, sample.payload.to_bytes(), header[2] if header else None)
+
+    return callback
 
 
 class ProcessHost:
@@ -76,13 +89,13 @@ class ProcessHost:
                 side.setdefault(topic, []).append(binding)
         self.remote_inputs = remote_inputs
         self._subscribers = [
-            session.declare_subscriber(keys.data(self.vehicle, topic), self._on_data(topic, rs))
+            session.declare_subscriber(keys.data(self.vehicle, topic), wire_reader(topic, rs))
             for topic, rs in remote_inputs.items()
         ]
         self._subscribers += [  # what another session puts on a topic published here
             session.declare_subscriber(
                 keys.data(self.vehicle, topic),
-                self._on_data(topic, rs),
+                wire_reader(topic, rs),
                 allowed_origin=zenoh.Locality.REMOTE,
             )
             for topic, rs in self.local_readers.items()
@@ -108,15 +121,6 @@ class ProcessHost:
             liveliness.declare_token(keys.node_token(self.vehicle, b.node.name))
             for b in self.bindings
         ]
-
-    def _on_data(self, topic: str, readers: list[Binding]):
-        def callback(sample: zenoh.Sample) -> None:
-            extra = sample.attachment
-            header = parse_attachment(extra.to_bytes() if extra is not None else None)
-            origin = header[2] if header else None
-            deliver_encoded(readers, topic, sample.payload.to_bytes(), origin)
-
-        return callback
 
     def _on_stop(self, sample: zenoh.Sample) -> None:
         self.halt()
