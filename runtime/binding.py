@@ -161,9 +161,6 @@ class Binding:
         self.period_ns = node.period_ns
         self.buffers = {topic: InputBuffer() for topic in node.inputs}
         self.types = {topic: port.type for topic, port in node.inputs.items()}
-        self._decoders = {
-            topic: registry.decoder(type_name) for topic, type_name in self.types.items()
-        }
         self.out_types = {topic: port.type for topic, port in node.outputs.items()}
         self.seq = {topic: 0 for topic in node.outputs}
         self.rejects = RejectCounter(node.name)
@@ -184,6 +181,7 @@ class Binding:
         self.last_step_ns: int | None = None
         """Run time of the last step [ns]."""
         self._has_origin = False
+        self._receivers = {topic: self._receiver(topic) for topic in self.buffers}
 
     @property
     def epoch_ns(self) -> int:
@@ -200,19 +198,33 @@ class Binding:
 
     def receive(self, topic: str, data: bytes, origin: int | None = None) -> dict | None:
         """Decode and buffer one input message; a bad one is counted and dropped."""
-        decode = self._decoders.get(topic)
-        if decode is None:
-            return None
-        message = decode(data)
-        if isinstance(message, Reject):
-            with self.lock:
-                self.rejects.add(topic, message)
-            return None
-        with self._mutex:
-            self.buffers[topic].push(message, origin)
-            if self._waiters:
-                self.lock.notify_all()
-        return message
+        receiver = self._receivers.get(topic)
+        return receiver(data, origin) if receiver is not None else None
+
+    def receiver(self, topic: str) -> Callable[[bytes, int | None], dict | None]:
+        """``receive`` bound to the input ``topic``: what a transport callback calls per message
+        (KeyError when ``topic`` is not an input)."""
+        return self._receivers[topic]
+
+    def _receiver(self, topic: str) -> Callable[[bytes, int | None], dict | None]:
+        decode = self.registry.decoder(self.types[topic])
+        push = self.buffers[topic].push
+        mutex, waiters, notify = self._mutex, self._waiters, self.lock.notify_all
+        rejects = self.rejects
+
+        def receive(data: bytes, origin: int | None = None) -> dict | None:
+            message = decode(data)
+            if message.__class__ is Reject:
+                with mutex:
+                    rejects.add(topic, message)
+                return None
+            with mutex:
+                push(message, origin)
+                if waiters:
+                    notify()
+            return message
+
+        return receive
 
     def accept(self, topic: str, message: dict, origin: int | None = None) -> None:
         """Buffer an input message that is already decoded and valid (read-only for the node)."""

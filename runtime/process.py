@@ -48,14 +48,24 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
 
 def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], None]:
     """The subscriber callback of ``topic``: the origin from the attachment, the payload decoded
-    and buffered by ``readers`` (``deliver_encoded``)."""
+    and buffered by ``readers`` (as ``deliver_encoded`` does; one reader, the usual case, is
+    called straight)."""
+    if len(readers) == 1:
+        receive = readers[0].receiver(topic)
 
-    def callback(sample: zenoh.Sample) -> None:
+        def one(sample: zenoh.Sample) -> None:
+            extra = sample.attachment
+            header = parse_attachment(extra.to_bytes() if extra is not None else None)
+            receive(sample.payload.to_bytes(), header[2] if header else None)
+
+        return one
+
+    def many(sample: zenoh.Sample) -> None:
         extra = sample.attachment
         header = parse_attachment(extra.to_bytes() if extra is not None else None)
         deliver_encoded(readers, topic, sample.payload.to_bytes(), header[2] if header else None)
 
-    return callback
+    return many
 
 
 class ProcessHost:
