@@ -24,7 +24,13 @@ Codec: the per-message cost of decode-and-validate (``Registry.decode``) beside 
 alone and beside the alternatives that keep the same rules (the reference ``json`` + compiled
 check, orjson + the same check when orjson is installed, msgspec decoding into the generated
 Struct), for a small (demo.Signal) and a large (auv.NavState, hil.NodeStats) message; and the
-encoder beside ``json.dumps``. With ``--profile DIR`` the codec loop also runs under cProfile.
+encoder beside ``json.dumps``.
+
+Each throughput run also reports the CPU time per message of the sender and of the receiver
+process (every thread, Zenoh's included: the receiver's from its first to its last message).
+With ``--profile DIR`` the codec loop runs under cProfile (``codec.prof``), and after the
+measured rounds one more throughput run of each path profiles the sender's loop and the
+receiver's callback thread (``bare-sender.prof``, ``runtime-receiver.prof``...), uncounted.
 """
 
 from __future__ import annotations
@@ -195,8 +201,9 @@ def pinger(kind: str, topology: str, port: int, pings: int, ready, out) -> None:
     session.close()
 
 
-def sender(kind: str, topology: str, port: int, messages: int, go, out) -> None:  # type: ignore[no-untyped-def]
-    """Publish ``messages`` demo.Signal messages as fast as the path allows."""
+def sender(kind: str, topology: str, port: int, messages: int, go, out, profile=None) -> None:  # type: ignore[no-untyped-def]
+    """Publish ``messages`` demo.Signal messages as fast as the path allows (under cProfile,
+    written to ``profile``, when given)."""
     from runtime import keys
     from runtime.codec import Registry, attachment
 
@@ -206,6 +213,10 @@ def sender(kind: str, topology: str, port: int, messages: int, go, out) -> None:
     registry = Registry()
     payload = registry.encode("demo.Signal", {"value": 0.5}, time.time_ns(), 1)
     go.wait(60)
+    profiler = cProfile.Profile() if profile else None
+    if profiler is not None:
+        profiler.enable()
+    cpu = time.process_time()
     started = time.perf_counter()
     if kind == "runtime":
         encode, put = registry.encode, pub.put
@@ -218,19 +229,27 @@ def sender(kind: str, topology: str, port: int, messages: int, go, out) -> None:
         put = pub.put
         for _ in range(messages):
             put(payload)
-    out.put({"send_s": time.perf_counter() - started})
+    send_s = time.perf_counter() - started
+    cpu = time.process_time() - cpu
+    if profiler is not None:
+        profiler.disable()
+        profiler.dump_stats(profile)
+    out.put({"send_s": send_s, "send_cpu_us": 1e6 * cpu / messages})
     time.sleep(1.0)
     session.close()
 
 
-def receiver(kind: str, topology: str, port: int, messages: int, ready, out) -> None:  # type: ignore[no-untyped-def]
-    """Count ``messages`` messages; report the rate between the first and the last."""
+def receiver(kind: str, topology: str, port: int, messages: int, ready, out, profile=None) -> None:  # type: ignore[no-untyped-def]
+    """Count ``messages`` messages; report the rate and this process's CPU time per message
+    (every thread: Zenoh's and the callback's) between the first and the last; with
+    ``profile``, the callback thread runs under cProfile (written there)."""
     from runtime import keys
 
     mode, listen, connect = _endpoint_args(topology, port, 0)
     session = _open(kind, mode, listen, connect)
     done = threading.Event()
-    state = {"n": 0, "first": 0.0, "last": 0.0}
+    state = {"n": 0, "first": 0.0, "last": 0.0, "cpu0": 0.0, "cpu1": 0.0}
+    profiler = cProfile.Profile() if profile else None
     if kind == "runtime":
         from runtime.process import wire_reader
 
@@ -243,12 +262,12 @@ def receiver(kind: str, topology: str, port: int, messages: int, ready, out) -> 
             n = state["n"] = state["n"] + 1
             now = time.perf_counter()
             if n == 1:
-                state["first"] = now
+                _first(now)
             state["last"] = now
             if n % 1000 == 0:  # what a node's step does: keep only the latest before now
                 buffer.latest_before(time.time_ns())
             if n >= messages:
-                done.set()
+                _last()
 
     else:
 
@@ -257,17 +276,37 @@ def receiver(kind: str, topology: str, port: int, messages: int, ready, out) -> 
             n = state["n"] = state["n"] + 1
             now = time.perf_counter()
             if n == 1:
-                state["first"] = now
+                _first(now)
             state["last"] = now
             if n >= messages:
-                done.set()
+                _last()
+
+    def _first(now: float) -> None:
+        state["first"], state["cpu0"] = now, time.process_time()
+        if profiler is not None:
+            profiler.enable()  # in the callback's thread: cProfile follows the enabling thread
+
+    def _last() -> None:
+        state["cpu1"] = time.process_time()
+        if profiler is not None:
+            profiler.disable()
+        done.set()
 
     sub = session.declare_subscriber(keys.data(VEHICLE, PING), on_data)
     ready.put("receiver")
     done.wait(120)
     n = state["n"]
     span = state["last"] - state["first"]
-    out.put({"received": n, "span_s": span, "rate": (n - 1) / span if span > 0 else 0.0})
+    if profiler is not None and done.is_set():
+        profiler.dump_stats(profile)
+    out.put(
+        {
+            "received": n,
+            "span_s": span,
+            "rate": (n - 1) / span if span > 0 else 0.0,
+            "recv_cpu_us": 1e6 * (state["cpu1"] - state["cpu0"]) / max(n - 1, 1),
+        }
+    )
     del sub
     session.close()
 
@@ -299,14 +338,21 @@ def latency_round(ctx, kind: str, topology: str, pings: int) -> dict[str, Any]: 
     return result
 
 
-def throughput_round(ctx, kind: str, topology: str, messages: int) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+def throughput_round(
+    ctx, kind: str, topology: str, messages: int, profile: Path | None = None
+) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    """One throughput run; with ``profile`` (a folder), both ends run under cProfile and write
+    ``<kind>-sender.prof`` and ``<kind>-receiver.prof`` there."""
     port = free_port()
     router = _router(topology, port)
     ready, out, out2, go = ctx.Queue(), ctx.Queue(), ctx.Queue(), ctx.Event()
-    recv = ctx.Process(target=receiver, args=(kind, topology, port, messages, ready, out))
+    files = [
+        str(profile / f"{kind}-{end}.prof") if profile else None for end in ("receiver", "sender")
+    ]
+    recv = ctx.Process(target=receiver, args=(kind, topology, port, messages, ready, out, files[0]))
     recv.start()
     ready.get(timeout=60)
-    send = ctx.Process(target=sender, args=(kind, topology, port, messages, go, out2))
+    send = ctx.Process(target=sender, args=(kind, topology, port, messages, go, out2, files[1]))
     send.start()
     time.sleep(1.0)  # let the subscriber's interest reach the publisher
     go.set()
@@ -319,11 +365,21 @@ def throughput_round(ctx, kind: str, topology: str, messages: int) -> dict[str, 
     return result
 
 
-def measure(rounds: int, pings: int, messages: int, topology: str) -> dict[str, Any]:
+def measure(
+    rounds: int, pings: int, messages: int, topology: str, profile: Path | None = None
+) -> dict[str, Any]:
+    """The measured rounds; with ``profile``, one more throughput round of each path runs
+    under cProfile afterwards (its figures are not counted)."""
     ctx = mp.get_context("spawn")
     lat: dict[str, list[float]] = {"bare": [], "runtime": []}
     per_round: list[dict[str, Any]] = []
     rates: dict[str, list[float]] = {"bare": [], "runtime": []}
+    cpu: dict[str, list[float]] = {
+        "bare_send": [],
+        "bare_recv": [],
+        "runtime_send": [],
+        "runtime_recv": [],
+    }
     size = 0
     for r in range(rounds):
         load = load_text()
@@ -340,8 +396,14 @@ def measure(rounds: int, pings: int, messages: int, topology: str) -> dict[str, 
                 raise RuntimeError(f"{kind}: {thr['received']} of {messages} messages arrived")
             rates[kind].append(thr["rate"])
             row[f"{kind}_rate"] = thr["rate"]
+            cpu[f"{kind}_send"].append(thr["send_cpu_us"])
+            cpu[f"{kind}_recv"].append(thr["recv_cpu_us"])
         say("  " + ", ".join(f"{k} {v:.1f}" for k, v in row.items() if isinstance(v, float)))
         per_round.append(row)
+    if profile is not None:
+        profile.mkdir(parents=True, exist_ok=True)
+        for kind in ("bare", "runtime"):
+            throughput_round(ctx, kind, topology, messages, profile)
     rows = []
     for kind in ("bare", "runtime"):
         rows.append(
@@ -351,6 +413,8 @@ def measure(rounds: int, pings: int, messages: int, topology: str) -> dict[str, 
                 "p99_us": 1e6 * pct(lat[kind], 99),
                 "max_us": 1e6 * max(lat[kind]),
                 "rate": median(rates[kind]),
+                "send_cpu_us": median(cpu[f"{kind}_send"]),
+                "recv_cpu_us": median(cpu[f"{kind}_recv"]),
                 "samples": len(lat[kind]),
             }
         )
@@ -360,6 +424,8 @@ def measure(rounds: int, pings: int, messages: int, topology: str) -> dict[str, 
         "p99_us": rows[1]["p99_us"] / rows[0]["p99_us"],
         "max_us": rows[1]["max_us"] / rows[0]["max_us"],
         "rate": rows[1]["rate"] / rows[0]["rate"],
+        "send_cpu_us": rows[1]["send_cpu_us"] / rows[0]["send_cpu_us"],
+        "recv_cpu_us": rows[1]["recv_cpu_us"] / rows[0]["recv_cpu_us"],
     }
     return {
         "topology": topology,
@@ -393,6 +459,8 @@ def render(result: dict[str, Any]) -> str:
         ("p99_us", "one-hop p99 [us]"),
         ("max_us", "max [us]"),
         ("rate", "throughput [msg/s] (median)"),
+        ("send_cpu_us", "sender CPU [us/msg]"),
+        ("recv_cpu_us", "receiver CPU [us/msg]"),
     ]
     targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
     return f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}"
@@ -521,9 +589,11 @@ def main() -> int:
     p.add_argument("--pings", type=int, default=3000, help="pings per round and path")
     p.add_argument("--messages", type=int, default=100_000, help="messages per throughput run")
     p.add_argument("--topology", choices=("router", "peer"), default="router")
-    p.add_argument("--profile", type=Path, help="write the codec loop's cProfile file here")
+    p.add_argument(
+        "--profile", type=Path, help="write cProfile files here (codec loop, both throughput ends)"
+    )
     args = p.parse_args()
-    result = measure(args.rounds, args.pings, args.messages, args.topology)
+    result = measure(args.rounds, args.pings, args.messages, args.topology, args.profile)
     result["codec"] = codec_costs(profile=args.profile)
     emit(args, result, lambda r: render(r) + "\n\n" + render_codec(r["codec"]))
     return 0
