@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from runtime import keys
-from runtime.codec import Registry, Reject, encode_plain, private_copy
+from runtime.codec import Registry, Reject, decode_checked, encode_plain, private_copy
 from runtime.node import NS, Node
 
 BURST_S = 1.0
@@ -113,11 +113,13 @@ class InputBuffer:
     """Messages of one topic in arrival order; gives the latest stamped strictly before t.
 
     Each message keeps its ``origin``: the stamp of the freshest sensor sample behind it, so
-    that a node can tell how old the data behind its outputs is.
+    that a node can tell how old the data behind its outputs is. A message from the wire may
+    be kept as its checked bytes (``push_checked``) and is decoded when first read: one that a
+    newer message supersedes before any step reads it is never built.
     """
 
     def __init__(self) -> None:
-        self._queue: deque[tuple[int, dict, int]] = deque()
+        self._queue: deque[tuple[int, dict | bytes, int]] = deque()
         self.last_seq = -1
         self.origin: int | None = None
         """Origin of the message the last ``latest_before`` returned."""
@@ -137,14 +139,30 @@ class InputBuffer:
         if seq > self.last_seq:
             self.last_seq = seq
 
+    def push_checked(self, data: bytes, stamp: int, seq: int, origin: int | None = None) -> None:
+        """Keep bytes a ``Registry.header_checker`` accepted with this ``stamp`` [ns] and
+        ``seq``; they are decoded (``decode_checked``) when ``latest_before`` first returns them."""
+        entry = (stamp, data, stamp if origin is None else origin)
+        queue = self._queue
+        if not queue or stamp >= queue[-1][0]:
+            queue.append(entry)
+        else:
+            queue.insert(bisect.bisect_right([e[0] for e in queue], stamp), entry)
+        if seq > self.last_seq:
+            self.last_seq = seq
+
     def latest_before(self, t_ns: int) -> dict | None:
         """Latest message with stamp < t_ns; older ones are discarded, newer ones kept."""
         queue = self._queue
         while len(queue) > 1 and queue[1][0] < t_ns:
             queue.popleft()
         if queue and queue[0][0] < t_ns:
-            self.origin = queue[0][2]
-            return queue[0][1]
+            stamp, message, origin = queue[0]
+            if message.__class__ is bytes:
+                message = decode_checked(message)
+                queue[0] = (stamp, message, origin)
+            self.origin = origin
+            return message  # type: ignore[return-value]
         self.origin = None
         return None
 
@@ -201,10 +219,37 @@ class Binding:
         receiver = self._receivers.get(topic)
         return receiver(data, origin) if receiver is not None else None
 
-    def receiver(self, topic: str) -> Callable[[bytes, int | None], dict | None]:
-        """``receive`` bound to the input ``topic``: what a transport callback calls per message
-        (KeyError when ``topic`` is not an input)."""
-        return self._receivers[topic]
+    def receiver(self, topic: str) -> Callable[[bytes, int | None], bool]:
+        """What a transport callback calls per message of the input ``topic``: ``receive``'s
+        checks and counts, but a valid message is kept as its bytes and decoded only if a step
+        reads it (``InputBuffer.push_checked``); True when it was kept. KeyError when ``topic``
+        is not an input."""
+        check = self.registry.header_checker(self.types[topic])
+        if check is None:
+            receive = self._receivers[topic]
+            return lambda data, origin=None: receive(data, origin) is not None
+        buffer = self.buffers[topic]
+        push, push_checked = buffer.push, buffer.push_checked
+        mutex, waiters, notify = self._mutex, self._waiters, self.lock.notify_all
+        rejects = self.rejects
+
+        def keep(data: bytes, origin: int | None = None) -> bool:
+            verdict = check(data)
+            kind = verdict.__class__
+            if kind is Reject:
+                with mutex:
+                    rejects.add(topic, verdict)  # type: ignore[arg-type]
+                return False
+            with mutex:
+                if kind is tuple:
+                    push_checked(data, verdict[0], verdict[1], origin)  # type: ignore[index]
+                else:  # only the reference accepted it: keep what it decoded
+                    push(verdict, origin)  # type: ignore[arg-type]
+                if waiters:
+                    notify()
+            return True
+
+        return keep
 
     def _receiver(self, topic: str) -> Callable[[bytes, int | None], dict | None]:
         decode = self.registry.decoder(self.types[topic])

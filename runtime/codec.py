@@ -16,6 +16,7 @@ encoder checks only what is its own to refuse (NaN and inf, which msgspec would 
 from __future__ import annotations
 
 import json
+import operator
 import re
 import struct
 from collections.abc import Callable, Iterable
@@ -243,6 +244,31 @@ class Registry:
             self._decoders[type_name] = decode
         return decode
 
+    def header_checker(self, type_name: str) -> Callable[[bytes], tuple | dict | Reject] | None:
+        """For a reader that keeps checked bytes and decodes only what it reads
+        (``decode_checked``): ``decode``'s verdict on a payload without building it, as
+        (stamp [ns], seq) from the checked message, a dict when only the reference accepts it,
+        or the Reject. None when the type's fast check cannot give the stamp and seq."""
+        kind = self.types.get(type_name)
+        if kind is None or kind.fast_check is None:
+            return None
+        header = _header_getter(kind.fast)
+        if header is None:
+            return None
+        fast_check = kind.fast_check
+        reference = self._decode_reference
+
+        def check(data: bytes) -> tuple | dict | Reject:
+            if len(data) > MAX_PAYLOAD:
+                return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
+            try:
+                sec, nsec, seq = header(fast_check(data))
+            except _FAST_ERRORS:
+                return reference(kind, data)
+            return sec * NS + nsec, seq
+
+        return check
+
     def _decode_reference(self, kind: MessageType, data: bytes) -> dict | Reject:
         """The reference decoder: what it accepts is valid, what it rejects it names."""
         try:
@@ -258,6 +284,38 @@ class Registry:
         except RecursionError:
             return Reject("malformed", "nesting too deep")
         return value
+
+
+decode_checked: Callable[[bytes], dict] = _fast_decode
+"""The plain message of bytes a ``header_checker`` accepted as (stamp, seq): what ``decode``
+would have returned for them."""
+
+
+def _required_field(struct: Any, field: str) -> msgspec.structs.FieldInfo | None:
+    """The required field of msgspec Struct type ``struct`` named ``field`` in JSON, if any."""
+    if not (isinstance(struct, type) and issubclass(struct, msgspec.Struct)):
+        return None
+    for info in msgspec.structs.fields(struct):
+        if info.encode_name == field and info.required:
+            return info
+    return None
+
+
+def _is_int(hint: Any) -> bool:
+    """Whether a field type is ``int`` or ``Annotated[int, ...]``."""
+    return getattr(hint, "__origin__", hint) is int
+
+
+def _header_getter(fast: Any) -> Callable[[Any], tuple[int, int, int]] | None:
+    """A getter of (stamp.sec, stamp.nsec, seq) from a checked ``fast`` Struct, or None unless
+    all three are required integers there (then every checked message holds them)."""
+    stamp, seq = _required_field(fast, "stamp"), _required_field(fast, "seq")
+    if stamp is None or seq is None or not _is_int(seq.type):
+        return None
+    sec, nsec = _required_field(stamp.type, "sec"), _required_field(stamp.type, "nsec")
+    if sec is None or nsec is None or not (_is_int(sec.type) and _is_int(nsec.type)):
+        return None
+    return operator.attrgetter(f"{stamp.name}.{sec.name}", f"{stamp.name}.{nsec.name}", seq.name)
 
 
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')

@@ -213,3 +213,32 @@ def test_rejects_are_logged_once_per_burst(monkeypatch, caplog):
     assert lines[2].startswith("filter: dropped oversize message on signal/raw")
     assert lines[2].endswith("(+4 more since the last report)")
     assert counter.total == 7
+
+
+def test_the_wire_receiver_keeps_bytes_and_agrees_with_receive(demo_stack, registry):
+    from hil_testkit import MALFORMED_SIGNALS
+
+    eager = Binding(demo_stack.build("filter"), registry, 0, "realtime")
+    lazy = Binding(demo_stack.build("filter"), registry, 0, "realtime")
+    keep = lazy.receiver("signal/raw")
+    good = [registry.encode("demo.Signal", {"value": 0.25 * k}, k * 20 * MS, k) for k in range(3)]
+    for data in good:
+        assert eager.receive("signal/raw", data, 7) is not None
+        assert keep(data, 7) is True
+    for _, data, _ in MALFORMED_SIGNALS:
+        assert eager.receive("signal/raw", data) is None
+        assert keep(data) is False
+    assert lazy.rejects.counts == eager.rejects.counts
+    assert sum(lazy.rejects.counts.values()) == len(MALFORMED_SIGNALS)
+    buffer = lazy.buffers["signal/raw"]
+    assert buffer.last_seq == eager.buffers["signal/raw"].last_seq == 2
+    kept = list(buffer._queue)
+    assert [type(entry[1]) for entry in kept] == [bytes, bytes, bytes], "nothing decoded yet"
+    for t in (1, 20 * MS + 1, 10**12):
+        seen = buffer.latest_before(t)
+        assert seen == eager.buffers["signal/raw"].latest_before(t)
+        assert buffer.origin == 7
+        assert buffer.latest_before(t) is seen, "a message is decoded once, when first read"
+    assert type(kept[0][1]) is bytes, "the superseded first message was never decoded"
+    with pytest.raises(KeyError):
+        lazy.receiver("not/an/input")

@@ -18,7 +18,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from runtime.binding import Binding
-from runtime.codec import MAX_PAYLOAD, Registry, Reject, builtin_schema_dir, peek_header, stamp_ns
+from runtime.codec import (
+    MAX_PAYLOAD,
+    Registry,
+    Reject,
+    attachment,
+    builtin_schema_dir,
+    decode_checked,
+    parse_attachment,
+    peek_header,
+    stamp_ns,
+)
 from runtime.config import from_dict
 
 NS = 1_000_000_000
@@ -254,3 +264,63 @@ def test_validator_agrees_with_jsonschema_on_demo_signal(stamp, seq, value, drop
     ours = not isinstance(REGISTRY.decode("demo.Signal", json.dumps(message).encode()), Reject)
     theirs = SIGNAL.is_valid(message)
     assert ours == theirs, message
+
+
+@pytest.mark.parametrize(("name", "payload", "reason"), MALFORMED_SIGNALS)
+def test_the_header_checker_rejects_as_decode_does(registry, name, payload, reason):
+    check = registry.header_checker("demo.Signal")
+    assert check(payload) == registry.decode("demo.Signal", payload), name
+
+
+@pytest.mark.parametrize(("t_ns", "seq"), [(0, 0), (NS - 1, 5), (1_797_224_252_854_209_684, 2**40)])
+def test_the_header_checker_gives_stamp_and_seq_of_what_decode_gives(registry, t_ns, seq):
+    data = registry.encode("hil.NodeStats", _stats(), t_ns, seq)
+    assert registry.header_checker("hil.NodeStats")(data) == (t_ns, seq)
+    assert decode_checked(data) == registry.decode("hil.NodeStats", data)
+
+
+def test_types_without_a_checked_stamp_have_no_header_checker(registry):
+    assert registry.header_checker("test.Floats") is None, "its stamp is any object"
+    assert registry.header_checker("foxglove.Log") is None, "no stamp/seq of ours"
+    assert registry.header_checker("nope.Type") is None
+
+
+def _stats() -> dict:
+    return {
+        "node": "n",
+        "clock": "lockstep",
+        "steps": 1,
+        "rate_hz": 50.0,
+        "period_hz": 50.0,
+        "jitter_p50_s": 0.0,
+        "jitter_p99_s": 0.0,
+        "jitter_max_s": 0.0,
+        "step_p99_s": 0.0,
+        "age_p50_s": 0.0,
+        "age_p99_s": 0.0,
+        "overruns": 0,
+        "rejects": 0,
+        "reject_detail": [],
+    }
+
+
+@pytest.mark.parametrize(
+    "header", [(0, 0, 0), (1_797_224_252_854_209_684, 2**40, 1_797_224_252_854_000_000)]
+)
+def test_attachment_round_trips(header):
+    data = attachment(*header)
+    assert len(data) == 24
+    assert parse_attachment(data) == header
+
+
+@pytest.mark.parametrize("data", [None, b"", b"1:2:3", b"x" * 23, b"x" * 25])
+def test_a_malformed_attachment_reads_as_none(data):
+    assert parse_attachment(data) is None
+
+
+def test_encoding_a_null_or_the_word_in_a_string_still_encodes(registry):
+    data = registry.encode("demo.Signal", {"value": None}, 0, 0)
+    assert json.loads(data)["value"] is None
+    assert registry.decode("demo.Signal", data).reason == "schema"
+    text = registry.encode("demo.Signal", {"value": 1.0, "note": "nullable"}, 0, 0)
+    assert json.loads(text)["note"] == "nullable"
