@@ -85,6 +85,17 @@ class MessageType:
         return fast_type(self.schema, self.name)
 
     @cached_property
+    def strict(self) -> Any:
+        """``fast`` refusing also the keys the schema does not name (``fast_type``'s ``strict``)."""
+        return fast_type(self.schema, self.name, strict=True)
+
+    @cached_property
+    def strict_check(self) -> Callable[[bytes], Any] | None:
+        """``fast_check`` into ``strict``: what it accepts, it has parsed whole, so
+        ``decode_checked`` cannot fail on it."""
+        return msgspec.json.Decoder(self.strict).decode if self.strict is not None else None
+
+    @cached_property
     def fast_check(self) -> Callable[[bytes], Any] | None:
         """Parses JSON bytes into ``fast`` (raising on the first mismatch): the one-pass check."""
         return msgspec.json.Decoder(self.fast).decode if self.fast is not None else None
@@ -246,26 +257,26 @@ class Registry:
 
     def header_checker(self, type_name: str) -> Callable[[bytes], tuple | dict | Reject] | None:
         """For a reader that keeps checked bytes and decodes only what it reads
-        (``decode_checked``): ``decode``'s verdict on a payload without building it, as
-        (stamp [ns], seq) from the checked message, a dict when only the reference accepts it,
-        or the Reject. None when the type's fast check cannot give the stamp and seq."""
+        (``decode_checked``): ``decode``'s verdict on a payload, without building it when the
+        strict check passes: (stamp [ns], seq) then, else what ``decode`` returns (the message
+        or the Reject). None when the type's check cannot give the stamp and seq."""
         kind = self.types.get(type_name)
-        if kind is None or kind.fast_check is None:
+        if kind is None or kind.strict_check is None:
             return None
-        header = _header_getter(kind.fast)
+        header = _header_getter(kind.strict)
         if header is None:
             return None
-        fast_check = kind.fast_check
-        reference = self._decode_reference
+        strict_check = kind.strict_check
+        decode = self.decoder(type_name)
 
         def check(data: bytes) -> tuple | dict | Reject:
-            if len(data) > MAX_PAYLOAD:
-                return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
-            try:
-                sec, nsec, seq = header(fast_check(data))
-            except _FAST_ERRORS:
-                return reference(kind, data)
-            return sec * NS + nsec, seq
+            if len(data) <= MAX_PAYLOAD:
+                try:
+                    sec, nsec, seq = header(strict_check(data))
+                    return sec * NS + nsec, seq
+                except _FAST_ERRORS:
+                    pass
+            return decode(data)
 
         return check
 

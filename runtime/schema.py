@@ -243,11 +243,13 @@ class _Unsupported(Exception):
     """A schema the fast check cannot express exactly; its type keeps the reference check."""
 
 
-def fast_type(schema: dict, name: str = "Message") -> Any | None:
+def fast_type(schema: dict, name: str = "Message", strict: bool = False) -> Any | None:
     """A msgspec type accepting exactly what ``compile_schema(schema)`` accepts, or None when
-    the schema uses a combination it cannot express (then only the reference check runs)."""
+    the schema uses a combination it cannot express (then only the reference check runs).
+    ``strict``: every object also refuses keys its schema does not name, so that the type
+    parses every value of what it accepts (it accepts a subset of the reference's)."""
     try:
-        return _fast(schema, name)
+        return _fast(schema, name, strict)
     except (_Unsupported, TypeError, ValueError):
         return None
 
@@ -262,7 +264,7 @@ def _bound(value: Any, integer: bool) -> int | float:
     return value
 
 
-def _fast(schema: dict, name: str) -> Any:
+def _fast(schema: dict, name: str, strict: bool = False) -> Any:
     kind = schema["type"]
     if "enum" in schema:
         values = tuple(schema["enum"])
@@ -272,9 +274,9 @@ def _fast(schema: dict, name: str) -> Any:
             raise _Unsupported
         return Literal[values]
     if kind == "object":
-        return _fast_object(schema, name)
+        return _fast_object(schema, name, strict)
     if kind == "array":
-        item = _fast(schema["items"], f"{name}_item") if "items" in schema else Any
+        item = _fast(schema["items"], f"{name}_item", strict) if "items" in schema else Any
         low, high = schema.get("minItems", 0), schema.get("maxItems")
         bounds = {"min_length": _bound(low, True)} if low else {}
         if high is not None:
@@ -308,7 +310,7 @@ def _fast(schema: dict, name: str) -> Any:
     return bool
 
 
-def _fast_object(schema: dict, name: str) -> Any:
+def _fast_object(schema: dict, name: str, strict: bool = False) -> Any:
     properties = schema.get("properties", {})
     required = set(schema.get("required", ()))
     fields: list[tuple] = []
@@ -316,12 +318,12 @@ def _fast_object(schema: dict, name: str) -> Any:
     for i, key in enumerate([*properties, *sorted(required - set(properties))]):
         attr = f"f{i}"
         rename[attr] = key
-        sub = _fast(properties[key], f"{name}_{i}") if key in properties else Any
+        sub = _fast(properties[key], f"{name}_{i}", strict) if key in properties else Any
         fields.append((attr, sub) if key in required else (attr, sub, msgspec.UNSET))
     return msgspec.defstruct(
         name.replace(".", "_"),
         fields,
         rename=rename,
         kw_only=True,
-        forbid_unknown_fields=schema.get("additionalProperties", True) is False,
+        forbid_unknown_fields=strict or schema.get("additionalProperties", True) is False,
     )

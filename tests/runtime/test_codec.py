@@ -279,6 +279,17 @@ def test_the_header_checker_gives_stamp_and_seq_of_what_decode_gives(registry, t
     assert decode_checked(data) == registry.decode("hil.NodeStats", data)
 
 
+def test_the_header_checker_decodes_at_once_what_it_has_not_parsed_whole(registry):
+    check = registry.header_checker("demo.Signal")
+    for extra in (b'"junk":1', b'"junk":1e400'):  # a key the (open) stamp schema does not name
+        data = b'{"stamp":{"sec":1,"nsec":0,' + extra + b'},"seq":0,"value":0}'
+        assert registry.types["demo.Signal"].fast_check(data), "the typed check skips it"
+        assert check(data) == registry.decode("demo.Signal", data)
+        assert isinstance(check(data), dict)
+    with pytest.raises(ValueError):
+        decode_checked(b'{"stamp":{"sec":1,"nsec":0,"junk":1e400},"seq":0,"value":0}')
+
+
 def test_types_without_a_checked_stamp_have_no_header_checker(registry):
     assert registry.header_checker("test.Floats") is None, "its stamp is any object"
     assert registry.header_checker("foxglove.Log") is None, "no stamp/seq of ours"

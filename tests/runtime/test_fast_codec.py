@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from runtime.binding import Binding, deliver
-from runtime.codec import Registry, Reject, stamp_of
+from runtime.codec import Registry, Reject, decode_checked, stamp_ns, stamp_of
 from runtime.config import from_dict
 from runtime.schema import Invalid
 
@@ -151,6 +151,28 @@ def test_fast_path_accepts_what_the_reference_accepts_and_nothing_else(type_name
         assert valid_object, f"the in-process check took what the reference refuses: {bad}"
     assert converts(type_name, good)
     assert REGISTRY.decode(type_name, text) == reference
+
+
+@pytest.mark.parametrize("type_name", TYPES)
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(data=st.data())
+def test_the_wire_readers_checker_agrees_with_decode(type_name, data):
+    check = REGISTRY.header_checker(type_name)
+    if check is None:
+        return
+    schema = REGISTRY.types[type_name].schema
+    good = data.draw(valid(schema), "valid")
+    path = data.draw(st.sampled_from(list(paths(good))), "path")
+    op = data.draw(st.sampled_from(["replace", "delete", "extra", "keep"]), "op")
+    value = good if op == "keep" else spoil(good, path, op, data.draw(JUNK, "junk"))
+    text = json.dumps(value).encode()
+    decoded = REGISTRY.decode(type_name, text)
+    verdict = check(text)
+    if isinstance(verdict, tuple):
+        assert decode_checked(text) == decoded, "kept bytes decode to what decode gives"
+        assert verdict == (stamp_ns(decoded), decoded["seq"])
+    else:
+        assert verdict == decoded
 
 
 @pytest.fixture
