@@ -7,7 +7,10 @@ against bare zenoh-python with the same payload size, measured side by side in o
 Runtime path, per hop: ``Registry.encode`` of a demo.Signal, ``reliable_publisher`` (BLOCK,
 reliable, application/json) ``put`` with the (stamp, seq, origin) attachment, the subscriber
 callback a node process declares (``process.wire_reader``: ``parse_attachment`` and
-``Binding.receive``, i.e. decode + schema validation + buffer).
+``Binding.receiver``: the schema check, which yields stamp and seq, and the buffer, where the
+bytes wait to be decoded by the step that reads them; the receiver trims its buffer every 1000
+messages as a step would, so most are superseded unread). The pinger and ponger decode every
+message (``Binding.receive``).
 Bare path: the same bytes, a BLOCK + reliable publisher, a callback that touches the payload.
 
 Every endpoint is its own process (multiprocessing ``spawn``); sessions open inside the
@@ -537,6 +540,8 @@ def codec_costs(n: int = 20_000, profile: Path | None = None) -> list[dict[str, 
         struct = msgspec.json.Decoder(fast).decode if fast is not None else None
         decode = registry.decode
 
+        wire_check = registry.header_checker(type_name)
+
         def runtime_decode(d: bytes, decode=decode, type_name=type_name) -> Any:
             return decode(type_name, d)
 
@@ -553,6 +558,7 @@ def codec_costs(n: int = 20_000, profile: Path | None = None) -> list[dict[str, 
             "bytes": len(data),
             "json_loads": _per_call_us(json.loads, data, n),
             "runtime": _per_call_us(runtime_decode, data, n),
+            "wire_check": _per_call_us(wire_check, data, n) if wire_check else float("nan"),
             "reference": _per_call_us(reference, data, n),
             "orjson_check": _per_call_us(with_orjson, data, n) if orjson else float("nan"),
             "msgspec_struct": _per_call_us(struct, data, n) if struct else float("nan"),
@@ -574,6 +580,7 @@ def render_codec(rows: list[dict[str, Any]]) -> str:
         ("bytes", "bytes"),
         ("json_loads", "json.loads alone [us]"),
         ("runtime", "Registry.decode: decode+validate [us]"),
+        ("wire_check", "wire reader's check (decode deferred) [us]"),
         ("reference", "json + compiled check (before) [us]"),
         ("orjson_check", "orjson + compiled check [us]"),
         ("msgspec_struct", "msgspec into Struct [us]"),

@@ -13,7 +13,8 @@ messages a reader decoded, never waits for one that no reader can decode.
 In one process a message need not cross the wire: ``step_local`` returns each output as the
 checked plain tree a reader would have decoded, and ``deliver`` hands it to the bindings of the
 same process that read it (each its own copy) and encodes it once, only if a sink (the recorder,
-the wire) takes bytes.
+the wire) takes bytes. From the wire, ``receiver`` checks each message as it arrives (rejects are
+counted then) and keeps its bytes: a step decodes only the message it reads.
 """
 
 from __future__ import annotations
