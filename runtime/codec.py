@@ -8,13 +8,17 @@ count and log it.
 The hot path is msgspec: its JSON parser and a type generated from each schema at load time
 (``schema.fast_type``) check a message in compiled code. Whatever it refuses goes through the
 reference path (``json`` and ``schema.compile_schema``), which decides and names the reason, so
-the rejection rules and their reasons are the reference's, whatever the fast path does.
+the rejection rules and their reasons are the reference's, whatever the fast path does. The
+encoder checks only what is its own to refuse (NaN and inf, which msgspec would write as
+``null``); the schema is the readers' to check, once.
 """
 
 from __future__ import annotations
 
 import json
+import operator
 import re
+import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from functools import cached_property
@@ -81,6 +85,17 @@ class MessageType:
         return fast_type(self.schema, self.name)
 
     @cached_property
+    def strict(self) -> Any:
+        """``fast`` refusing also the keys the schema does not name (``fast_type``'s ``strict``)."""
+        return fast_type(self.schema, self.name, strict=True)
+
+    @cached_property
+    def strict_check(self) -> Callable[[bytes], Any] | None:
+        """``fast_check`` into ``strict``: what it accepts, it has parsed whole, so
+        ``decode_checked`` cannot fail on it."""
+        return msgspec.json.Decoder(self.strict).decode if self.strict is not None else None
+
+    @cached_property
     def fast_check(self) -> Callable[[bytes], Any] | None:
         """Parses JSON bytes into ``fast`` (raising on the first mismatch): the one-pass check."""
         return msgspec.json.Decoder(self.fast).decode if self.fast is not None else None
@@ -130,6 +145,7 @@ class Registry:
 
     def __init__(self, folders: Iterable[Path] = ()) -> None:
         self.types: dict[str, MessageType] = {}
+        self._decoders: dict[str, Callable[[bytes], dict | Reject]] = {}
         for folder in [builtin_schema_dir(), *folders]:
             self.load_folder(Path(folder))
 
@@ -155,6 +171,7 @@ class Registry:
         text = text or json.dumps(schema).encode()
         kind = MessageType(name, schema, text, check, envelope)
         self.types[name] = kind
+        self._decoders.pop(name, None)
         return kind
 
     def get(self, name: str) -> MessageType:
@@ -168,9 +185,10 @@ class Registry:
         """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
         if not kind.envelope:
             return payload
-        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        sec, nsec = divmod(t_ns, NS)
+        stamp = {"sec": sec, "nsec": nsec}
         message = {"stamp": stamp, "seq": seq, **payload}
-        if "stamp" in payload or "seq" in payload:
+        if len(message) != len(payload) + 2:  # the payload had its own stamp or seq: ours win
             message["stamp"], message["seq"] = stamp, seq
         return message
 
@@ -186,24 +204,11 @@ class Registry:
         fast = kind.fast
         if fast is None:
             return lambda payload, t_ns, seq: None
-        if not kind.envelope:
-
-            def check_foreign(payload: dict, t_ns: int, seq: int) -> dict | None:
-                try:
-                    message = _to_builtins(payload, enc_hook=_plain)
-                    _convert(message, fast)
-                except _FAST_ERRORS:
-                    return None
-                return message
-
-            return check_foreign
+        envelope = self.message
 
         def check(payload: dict, t_ns: int, seq: int) -> dict | None:
-            message = {"stamp": {"sec": t_ns // NS, "nsec": t_ns % NS}, "seq": seq, **payload}
-            if "stamp" in payload or "seq" in payload:
-                message["stamp"], message["seq"] = {"sec": t_ns // NS, "nsec": t_ns % NS}, seq
             try:
-                message = _to_builtins(message, enc_hook=_plain)
+                message = _to_builtins(envelope(kind, payload, t_ns, seq), enc_hook=_plain)
                 _convert(message, fast)
             except _FAST_ERRORS:
                 return None
@@ -214,32 +219,76 @@ class Registry:
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
         NaN/inf raise ValueError. A message that fails its schema is still encoded (the
-        readers' decoders reject and count it)."""
-        kind = self.types[type_name]
-        message = self.message(kind, payload, t_ns, seq)
-        if kind.fast_check is not None:
-            try:
-                data = _fast_encode(message)
-                kind.fast_check(data)
+        readers' decoders reject and count it).
+
+        msgspec writes NaN and inf as ``null``, and no schema admits a null: bytes without one
+        held neither and are final; the others (a null, or a string holding the word) take the
+        reference encoder, which raises on NaN/inf."""
+        message = self.message(self.types[type_name], payload, t_ns, seq)
+        try:
+            data = _fast_encode(message)
+        except _FAST_ERRORS:
+            pass
+        else:
+            if b"null" not in data:
                 return data
-            except _FAST_ERRORS:
-                pass
         return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
         """The validated message, or a Reject saying why not."""
-        if len(data) > MAX_PAYLOAD:
-            return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
+        decode = self._decoders.get(type_name) or self.decoder(type_name)
+        return decode(data)
+
+    def decoder(self, type_name: str) -> Callable[[bytes], dict | Reject]:
+        """``decode`` bound to one type (built once per type): what a reader calls per message."""
+        decode = self._decoders.get(type_name)
+        if decode is not None:
+            return decode
         kind = self.types.get(type_name)
-        if kind is None:
-            return Reject("unknown-type", type_name)
-        if kind.fast_check is not None:
-            try:
-                kind.fast_check(data)
-                return _fast_decode(data)
-            except _FAST_ERRORS:
-                pass
-        return self._decode_reference(kind, data)
+        fast_check = kind.fast_check if kind is not None else None
+        reference = self._decode_reference
+
+        def decode(data: bytes) -> dict | Reject:
+            if len(data) > MAX_PAYLOAD:
+                return Reject("oversize", f"{len(data)} bytes > {MAX_PAYLOAD}")
+            if kind is None:
+                return Reject("unknown-type", type_name)
+            if fast_check is not None:
+                try:
+                    fast_check(data)
+                    return _fast_decode(data)
+                except _FAST_ERRORS:
+                    pass
+            return reference(kind, data)
+
+        if kind is not None:
+            self._decoders[type_name] = decode
+        return decode
+
+    def header_checker(self, type_name: str) -> Callable[[bytes], tuple | dict | Reject] | None:
+        """For a reader that keeps checked bytes and decodes only what it reads
+        (``decode_checked``): ``decode``'s verdict on a payload, without building it when the
+        strict check passes: (stamp [ns], seq) then, else what ``decode`` returns (the message
+        or the Reject). None when the type's check cannot give the stamp and seq."""
+        kind = self.types.get(type_name)
+        if kind is None or kind.strict_check is None:
+            return None
+        header = _header_getter(kind.strict)
+        if header is None:
+            return None
+        strict_check = kind.strict_check
+        decode = self.decoder(type_name)
+
+        def check(data: bytes) -> tuple | dict | Reject:
+            if len(data) <= MAX_PAYLOAD:
+                try:
+                    sec, nsec, seq = header(strict_check(data))
+                    return sec * NS + nsec, seq
+                except _FAST_ERRORS:
+                    pass
+            return decode(data)
+
+        return check
 
     def _decode_reference(self, kind: MessageType, data: bytes) -> dict | Reject:
         """The reference decoder: what it accepts is valid, what it rejects it names."""
@@ -258,25 +307,57 @@ class Registry:
         return value
 
 
+decode_checked: Callable[[bytes], dict] = _fast_decode
+"""The plain message of bytes a ``header_checker`` accepted as (stamp, seq): what ``decode``
+would have returned for them."""
+
+
+def _required_field(struct: Any, field: str) -> msgspec.structs.FieldInfo | None:
+    """The required field of msgspec Struct type ``struct`` named ``field`` in JSON, if any."""
+    if not (isinstance(struct, type) and issubclass(struct, msgspec.Struct)):
+        return None
+    for info in msgspec.structs.fields(struct):
+        if info.encode_name == field and info.required:
+            return info
+    return None
+
+
+def _is_int(hint: Any) -> bool:
+    """Whether a field type is ``int`` or ``Annotated[int, ...]``."""
+    return getattr(hint, "__origin__", hint) is int
+
+
+def _header_getter(fast: Any) -> Callable[[Any], tuple[int, int, int]] | None:
+    """A getter of (stamp.sec, stamp.nsec, seq) from a checked ``fast`` Struct, or None unless
+    all three are required integers there (then every checked message holds them)."""
+    stamp, seq = _required_field(fast, "stamp"), _required_field(fast, "seq")
+    if stamp is None or seq is None or not _is_int(seq.type):
+        return None
+    sec, nsec = _required_field(stamp.type, "sec"), _required_field(stamp.type, "nsec")
+    if sec is None or nsec is None or not (_is_int(sec.type) and _is_int(nsec.type)):
+        return None
+    return operator.attrgetter(f"{stamp.name}.{sec.name}", f"{stamp.name}.{nsec.name}", seq.name)
+
+
 _HEADER = re.compile(rb'^\{"stamp":\{"sec":(\d+),"nsec":(\d+)\},"seq":(\d+)[,}]')
 
 
-def attachment(t_ns: int, seq: int, origin: int) -> bytes:
-    """The transport attachment of every message: ``<stamp ns>:<seq>:<origin ns>``."""
-    return b"%d:%d:%d" % (t_ns, seq, origin)
+ATTACHMENT = struct.Struct("<QQQ")
+"""The transport attachment of every message: stamp [ns], seq and origin [ns], three unsigned
+64-bit little-endian integers (24 bytes), packed and read in one C call each."""
+
+attachment: Callable[[int, int, int], bytes] = ATTACHMENT.pack
+"""``attachment(stamp_ns, seq, origin_ns)``: the attachment bytes of one message."""
+
+_unpack_attachment = ATTACHMENT.unpack
+_ATTACHMENT_SIZE = ATTACHMENT.size
 
 
 def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
     """(stamp [ns], seq, origin [ns]) from an attachment, or None when absent or malformed."""
-    if not data:
+    if data is None or len(data) != _ATTACHMENT_SIZE:
         return None
-    parts = data.split(b":")
-    if len(parts) != 3:
-        return None
-    stamp, seq, origin = parts
-    if stamp.isdigit() and seq.isdigit() and origin.isdigit():
-        return int(stamp), int(seq), int(origin)
-    return None
+    return _unpack_attachment(data)
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:
