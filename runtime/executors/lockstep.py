@@ -19,12 +19,12 @@ for the orchestrator's ``@clock/stop`` to send its final statistics and acknowle
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
 from dataclasses import dataclass, field
 
+import msgspec
 import zenoh
 
 from runtime import keys, transport
@@ -52,24 +52,36 @@ def last_before(t_ns: int, period_ns: int) -> int:
     return (t_ns - 1) // period_ns * period_ns if t_ns > 0 else -1
 
 
-def parse_marker(data: bytes) -> dict | None:
-    """A progress marker checked for shape, or None (anyone may put on these keys)."""
+class StopNote(msgspec.Struct, frozen=True):
+    """A marker's stop request: the node that made it and how the run ends."""
+
+    node: str
+    ok: bool
+    reason: str
+
+
+class Marker(msgspec.Struct, frozen=True, omit_defaults=True):
+    """A progress marker (see the module docstring): its nodes have stepped through ``t``."""
+
+    t: int
+    nodes: list[str]
+    seqs: dict[str, int] = {}
+    stop: StopNote | None = None
+    done: bool = False
+
+
+_read_marker = msgspec.json.Decoder(Marker).decode
+encode_marker = msgspec.json.Encoder().encode
+"""JSON bytes of a ``Marker`` (what ``parse_marker`` reads back)."""
+
+
+def parse_marker(data: bytes) -> Marker | None:
+    """A progress marker checked for shape in one pass, or None (anyone may put on these
+    keys): integers are integers (not booleans), names strings, unknown keys ignored."""
     try:
-        marker = json.loads(data)
-        ok = (
-            type(marker.get("t")) is int
-            and isinstance(marker.get("nodes"), list)
-            and all(isinstance(n, str) for n in marker["nodes"])
-            and isinstance(marker.get("seqs", {}), dict)
-            and all(type(v) is int for v in marker.get("seqs", {}).values())
-        )
-        stop = marker.get("stop")
-        if stop is not None:
-            ok = ok and isinstance(stop, dict) and type(stop.get("ok")) is bool
-            ok = ok and isinstance(stop.get("reason"), str) and isinstance(stop.get("node"), str)
-    except (ValueError, UnicodeDecodeError, AttributeError):
+        return _read_marker(data)
+    except (msgspec.DecodeError, msgspec.ValidationError):
         return None
-    return marker if ok else None
 
 
 def watched_nodes(stack: Stack) -> set[str]:
@@ -101,22 +113,21 @@ class Frontier:
     def __post_init__(self) -> None:
         self.through = {name: -1 for name in self.order}
 
-    def update(self, marker: dict) -> None:
+    def update(self, marker: Marker) -> None:
         """Fold one marker in (from a transport thread)."""
         with self.changed:
-            t = marker["t"]
-            for name in marker["nodes"]:
+            t = marker.t
+            for name in marker.nodes:
                 if name in self.through and t > self.through[name]:
                     self.through[name] = t
-            for topic, seq in marker.get("seqs", {}).items():
+            for topic, seq in marker.seqs.items():
                 if seq > self.seqs.get(topic, -1):
                     self.seqs[topic] = seq
-            stop = marker.get("stop")
-            if stop is not None and stop["node"] in self.order:
-                self.add_stop(Stop(t, self.order[stop["node"]], stop["node"], stop["ok"],
-                                   stop["reason"]))  # fmt: skip
-            if marker.get("done"):
-                self.done.update(n for n in marker["nodes"] if n in self.order)
+            stop = marker.stop
+            if stop is not None and stop.node in self.order:
+                self.add_stop(Stop(t, self.order[stop.node], stop.node, stop.ok, stop.reason))
+            if marker.done:
+                self.done.update(n for n in marker.nodes if n in self.order)
             self.changed.notify_all()
 
     def add_stop(self, stop: Stop) -> None:
@@ -137,6 +148,7 @@ class Lockstep:
         stack = host.stack
         self.base = stack.base_period_ns()
         self.local = {b.node.name for b in host.bindings}
+        self.nodes = sorted(self.local)
         self.periods = {n: node.period_ns for n, node in stack.nodes.items()}
         self.frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
         publisher = stack.publisher_of()
@@ -206,13 +218,9 @@ class Lockstep:
 
     def _marker(self, t: int, stop: Stop | None, done: bool = False) -> None:
         seqs = self.host.last_seqs()
-        marker: dict = {"t": t, "nodes": sorted(self.local), "seqs": {
-            topic: seqs[topic] for topic in self.announce if topic in seqs}}  # fmt: skip
-        if stop is not None:
-            marker["stop"] = {"node": stop.node, "ok": stop.ok, "reason": stop.reason}
-        if done:
-            marker["done"] = True
-        self._pub.put(json.dumps(marker, separators=(",", ":")))
+        note = None if stop is None else StopNote(stop.node, stop.ok, stop.reason)
+        announced = {topic: seqs[topic] for topic in self.announce if topic in seqs}
+        self._pub.put(encode_marker(Marker(t, self.nodes, announced, note, done)))
 
     def run(self) -> int:
         """Step every tick this process is due at, in config order, until the run ends."""
