@@ -257,9 +257,21 @@ def cmd_up(args: argparse.Namespace) -> int:
     stack_file = write_resolved(stack, logs)
     signal.signal(signal.SIGINT, lambda *_: orchestrator.interrupted.set())
     signal.signal(signal.SIGTERM, lambda *_: orchestrator.interrupted.set())
-    result = orchestrator.run(stack_file)
+    try:
+        result = orchestrator.run(stack_file)
+    except Exception:
+        drop_if_unstarted(logs, stack_file)
+        raise
     report(result, stack, path)
     return result.code
+
+
+def drop_if_unstarted(logs: Path, stack_file: Path) -> None:
+    """Remove a run's log folder that holds nothing but the resolved stack: the run failed
+    before any process started (a busy port, no router to join), so there is nothing to keep."""
+    if logs.is_dir() and [p.name for p in logs.iterdir()] == [stack_file.name]:
+        stack_file.unlink()
+        logs.rmdir()
 
 
 def cmd_node(args: argparse.Namespace) -> int:
@@ -670,7 +682,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_campaign(sub)
 
     for ep in entry_points(group=COMMAND_GROUP):
-        ep.load()(sub)
+        try:
+            ep.load()(sub)
+        except Exception as error:  # a broken plug-in costs its command, not the others
+            print(
+                f"hil: plug-in command {ep.name!r} ({ep.value}) did not load: "
+                f"{type(error).__name__}: {error}",
+                file=sys.stderr,
+            )
     for command in sub.choices.values():
         command.add_argument(
             "--debug", action="store_true", default=argparse.SUPPRESS, help="as hil --debug"

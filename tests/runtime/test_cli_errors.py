@@ -93,7 +93,13 @@ def test_a_busy_port_is_named_with_the_way_out(run_file, tmp_path):
         up = hil(
             "up", str(DEMO), "--no-record", "--duration", "1", "--listen", endpoint, cwd=tmp_path
         )
+        recorded = hil("up", str(DEMO), "--duration", "1", "--listen", endpoint, cwd=tmp_path)
     assert_fails_like_a_tool("up", up, EXIT_NETWORK, f"cannot listen on {endpoint}", "zenoh.listen")
+    assert_fails_like_a_tool(
+        "up, recording", recorded, EXIT_NETWORK, f"cannot listen on {endpoint}"
+    )
+    runs = tmp_path / "runs"
+    assert not runs.exists() or not list(runs.iterdir()), "a run that never started left files"
     with socket.socket() as held:  # a plain listening socket: busy, and no Zenoh router either
         held.bind(("127.0.0.1", 0))
         held.listen()
@@ -245,3 +251,23 @@ def test_a_malformed_endpoint_is_a_usage_error(tmp_path):
     done = all_of(cases, tmp_path)
     assert_fails_like_a_tool("echo", done["echo"], EXIT_CONFIG, "bad endpoint among localhost")
     assert_fails_like_a_tool("up", done["up"], EXIT_CONFIG, "bad endpoint", "invalid port")
+
+
+def test_a_broken_plug_in_command_costs_only_itself(tmp_path):
+    """A plug-in whose entry point does not import: one line naming it, every other command
+    still there and working."""
+    dist = tmp_path / "broken_plugin-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text(
+        "[auv_hil.commands]\nwidget = no_such_module_here:add_parser\n"
+    )
+    path = os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])
+    done = hil("sim", str(DEMO), "--duration", "0.2", "--no-record", cwd=tmp_path, PYTHONPATH=path)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr
+    lines = [line for line in done.stderr.splitlines() if "widget" in line]
+    assert lines == [
+        "hil: plug-in command 'widget' (no_such_module_here:add_parser) did not load: "
+        "ModuleNotFoundError: No module named 'no_such_module_here'"
+    ]
