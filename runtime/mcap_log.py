@@ -216,11 +216,12 @@ class McapLog:
 
 class WriterProcess:
     """``McapLog``'s writing calls, run by a child process on the other core: ``hil sim``
-    hands each batch to it over a pipe (msgpack frames, one per ``batch`` messages or
-    ``wall_period`` seconds) and goes on stepping. The child finishes the file when told to or
-    when the pipe closes (this process raised or was killed), so a crash still leaves a readable
-    run; a write error in the child is raised here at the next hand-over or at ``finish``. The
-    child is ``python -m runtime.mcap_log``: a fresh interpreter, nothing inherited."""
+    hands each batch to it over a pipe (msgpack frames, one per ``batch`` messages or quarter
+    second, or quarter ``flush_period`` if shorter) and goes on stepping. The child finishes
+    the file when told to or when the pipe closes (this process raised or was killed), so a
+    crash still leaves a readable run; a write error in the child is raised here at the next
+    hand-over or at ``finish``. The child is ``python -m runtime.mcap_log``: a fresh
+    interpreter, nothing inherited."""
 
     def __init__(
         self,
@@ -239,8 +240,13 @@ class WriterProcess:
         self._decode = msgspec.msgpack.Decoder().decode
         argv = [sys.executable, "-m", "runtime.mcap_log", str(self.path), vehicle]
         argv += [str(chunk_size), repr(flush_period), *(str(d) for d in schema_dirs)]
+        here = str(Path(__file__).resolve().parents[1])  # where this runtime package lives
+        env = {
+            **os.environ,
+            "PYTHONPATH": os.pathsep.join(filter(None, [here, os.environ.get("PYTHONPATH")])),
+        }
         self._child = subprocess.Popen(  # a session of its own: Ctrl-C is for this process
-            argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True
+            argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, start_new_session=True, env=env
         )
         self._to_child = self._child.stdin.fileno()  # type: ignore[union-attr]
         _widen(self._to_child)
