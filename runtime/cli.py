@@ -173,7 +173,7 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
 def cmd_sim(args: argparse.Namespace) -> int:
     from runtime.codec import Registry
     from runtime.executors import inprocess
-    from runtime.mcap_log import McapLog, WriterProcess
+    from runtime.mcap_log import McapLog, RunLog, WriterProcess
     from runtime.recorder import run_metadata
 
     args.clock = "inprocess"
@@ -187,7 +187,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         if args.epoch_ns is not None
         else stack.config["clock"].get("epoch_ns", time.time_ns())
     )
-    recorder: McapLog | WriterProcess | None = None
+    recorder: RunLog | None = None
     if path is not None:
         chunk, flush = stack.config["record"]["chunk_size"], stack.config["record"]["flush_period"]
         if args.writer == "inline":

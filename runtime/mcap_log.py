@@ -91,7 +91,33 @@ def fast_add_message(writer: Writer) -> AddMessage:
     return add
 
 
-class McapLog:
+class RunLog:
+    """What the executors write a run through: ``McapLog`` in this process, ``WriterProcess``
+    in a child. Both track seq gaps per publisher (one publisher per topic)."""
+
+    _last_seq: dict[str, int]
+
+    def write_many(self, messages: Iterable[Record]) -> None:
+        raise NotImplementedError
+
+    def write(
+        self,
+        topic: str,
+        type_name: str | None,
+        data: bytes,
+        log_time: int,
+        publish_time: int,
+        seq: int,
+    ) -> None:
+        """Append one message."""
+        self.write_many(((topic, type_name, data, log_time, publish_time, seq),))
+
+    def last_seqs(self) -> dict[str, int]:
+        """Last seq written per topic."""
+        return dict(self._last_seq)
+
+
+class McapLog(RunLog):
     """An open MCAP file for one run. Not thread-safe: one writer thread owns it."""
 
     def __init__(
@@ -140,18 +166,6 @@ class McapLog:
         self._channels[topic] = channel
         return channel
 
-    def write(
-        self,
-        topic: str,
-        type_name: str | None,
-        data: bytes,
-        log_time: int,
-        publish_time: int,
-        seq: int,
-    ) -> None:
-        """Append one message; track seq gaps per publisher (one publisher per topic)."""
-        self.write_many(((topic, type_name, data, log_time, publish_time, seq),))
-
     def write_many(self, messages: Iterable[Record]) -> None:
         """``write`` each of ``messages`` in order, in one call (a tick's worth in ``hil sim``);
         the flush period is looked at once, after them."""
@@ -192,9 +206,6 @@ class McapLog:
             },
         )
 
-    def last_seqs(self) -> dict[str, int]:
-        return dict(self._last_seq)
-
     def finish(self, extra: dict[str, Any] | None = None) -> None:
         """Write the gap counts and the summary, and close the file."""
         if self.finished:
@@ -214,7 +225,7 @@ class McapLog:
         self.finished = True
 
 
-class WriterProcess:
+class WriterProcess(RunLog):
     """``McapLog``'s writing calls, run by a child process on the other core: ``hil sim``
     hands each batch to it over a pipe (msgpack frames, one per ``batch`` messages or quarter
     second, or quarter ``flush_period`` if shorter) and goes on stepping. The child finishes
@@ -269,18 +280,6 @@ class WriterProcess:
         self.first_seq: dict[str, int] = {}
         self._last_seq: dict[str, int] = {}
 
-    def write(
-        self,
-        topic: str,
-        type_name: str | None,
-        data: bytes,
-        log_time: int,
-        publish_time: int,
-        seq: int,
-    ) -> None:
-        """Queue one message (see ``McapLog.write``)."""
-        self.write_many(((topic, type_name, data, log_time, publish_time, seq),))
-
     def write_many(self, messages: Iterable[Record]) -> None:
         """Queue ``messages`` in order; hand the queue over when it is full or old enough."""
         pending = self._pending
@@ -293,9 +292,6 @@ class WriterProcess:
         self._flush_pending()
         with _interrupts_held():
             self._send(("m", name, values))
-
-    def last_seqs(self) -> dict[str, int]:
-        return dict(self._last_seq)
 
     def finish(self, extra: dict[str, Any] | None = None) -> None:
         """Hand over what is queued, let the child write the summary and close the file, and

@@ -19,7 +19,7 @@ from runtime.binding import Binding, InputBuffer, Sink, deliver
 from runtime.codec import Registry, encode_plain, private_copy
 from runtime.config import Stack
 from runtime.executors import EXIT_MISSION_FAILED, EXIT_OK, RunResult
-from runtime.mcap_log import McapLog, Record, WriterProcess
+from runtime.mcap_log import Record, RunLog
 from runtime.node import NS
 
 log = logging.getLogger("hil.sim")
@@ -30,7 +30,7 @@ Progress = Callable[[float], None]
 def run(
     stack: Stack,
     duration: float | None = None,
-    recorder: McapLog | WriterProcess | None = None,
+    recorder: RunLog | None = None,
     epoch_ns: int = 0,
     progress: Progress | None = None,
 ) -> RunResult:
