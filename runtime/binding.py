@@ -130,24 +130,19 @@ class InputBuffer:
         if stamp is None:
             stamp = message["stamp"]
             stamp = stamp["sec"] * NS + stamp["nsec"]
+        self._keep(message, stamp, message["seq"], origin)
+
+    def push_checked(self, data: bytes, stamp: int, seq: int, origin: int | None = None) -> None:
+        """Keep bytes a ``Registry.header_checker`` accepted with this ``stamp`` [ns] and
+        ``seq``; they are decoded (``decode_checked``) when ``latest_before`` first returns them."""
+        self._keep(data, stamp, seq, origin)
+
+    def _keep(self, message: dict | bytes, stamp: int, seq: int, origin: int | None) -> None:
         entry = (stamp, message, stamp if origin is None else origin)
         queue = self._queue
         if not queue or stamp >= queue[-1][0]:
             queue.append(entry)
         else:  # out of stamp order (e.g. a foreign, future-stamped message): keep it sorted
-            queue.insert(bisect.bisect_right([e[0] for e in queue], stamp), entry)
-        seq = message["seq"]
-        if seq > self.last_seq:
-            self.last_seq = seq
-
-    def push_checked(self, data: bytes, stamp: int, seq: int, origin: int | None = None) -> None:
-        """Keep bytes a ``Registry.header_checker`` accepted with this ``stamp`` [ns] and
-        ``seq``; they are decoded (``decode_checked``) when ``latest_before`` first returns them."""
-        entry = (stamp, data, stamp if origin is None else origin)
-        queue = self._queue
-        if not queue or stamp >= queue[-1][0]:
-            queue.append(entry)
-        else:
             queue.insert(bisect.bisect_right([e[0] for e in queue], stamp), entry)
         if seq > self.last_seq:
             self.last_seq = seq

@@ -146,6 +146,7 @@ class Registry:
     def __init__(self, folders: Iterable[Path] = ()) -> None:
         self.types: dict[str, MessageType] = {}
         self._decoders: dict[str, Callable[[bytes], dict | Reject]] = {}
+        self._checkers: dict[str, Callable[[dict, int, int], dict | None]] = {}
         for folder in [builtin_schema_dir(), *folders]:
             self.load_folder(Path(folder))
 
@@ -172,6 +173,7 @@ class Registry:
         kind = MessageType(name, schema, text, check, envelope)
         self.types[name] = kind
         self._decoders.pop(name, None)
+        self._checkers.pop(name, None)
         return kind
 
     def get(self, name: str) -> MessageType:
@@ -198,15 +200,18 @@ class Registry:
         return self.checker(type_name)(payload, t_ns, seq)
 
     def checker(self, type_name: str) -> Callable[[dict, int, int], dict | None]:
-        """``checked`` for one type, with the type's lookups done once: what a publisher holds
-        per output, since it runs for every message."""
+        """``checked`` for one type, with the type's lookups done once (built once per type):
+        what a publisher holds per output, since it runs for every message."""
+        check = self._checkers.get(type_name)
+        if check is not None:
+            return check
         kind = self.types[type_name]
         fast = kind.fast
-        if fast is None:
-            return lambda payload, t_ns, seq: None
         envelope = self.message
 
         def check(payload: dict, t_ns: int, seq: int) -> dict | None:
+            if fast is None:
+                return None
             try:
                 message = _to_builtins(envelope(kind, payload, t_ns, seq), enc_hook=_plain)
                 _convert(message, fast)
@@ -214,6 +219,7 @@ class Registry:
                 return None
             return message
 
+        self._checkers[type_name] = check
         return check
 
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:

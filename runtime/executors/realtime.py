@@ -58,7 +58,7 @@ def serve(host: ProcessHost) -> None:
     offsets = phases([b.period_ns for b in bindings], warp, slot)
     for binding, phase in zip(bindings, offsets, strict=True):
         binding.phase_s = phase
-    schedule = [(b, n, phase * NS) for b, n, phase in zip(bindings, every, offsets, strict=True)]
+    schedule = [(b, n, b.phase_s * NS) for b, n in zip(bindings, every, strict=True)]
     now = time.time_ns()
     k = max(0, int(-(-(now - epoch_wall) * warp // base))) if now > epoch_wall else 0
     while not host.stop.is_set():
