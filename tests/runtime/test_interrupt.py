@@ -19,6 +19,7 @@ from hil_testkit import (
     pick_port,
     read_mcap,
     run_hil_async,
+    wait_until_flowing,
 )
 
 
@@ -26,21 +27,23 @@ from hil_testkit import (
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_sigint_stops_cleanly_and_keeps_the_recording(tmp_path: Path, clock: str) -> None:
     path = tmp_path / "interrupted.mcap"
+    port = pick_port()
     up = run_hil_async(
         "up",
         str(DEMO),
         "--clock",
         clock,
         "--duration",
-        "600",
+        "100000",
         "--record",
         str(path),
         "--set",
-        "nodes.sink.stop_after=500",
-        *listen(pick_port()),
+        "nodes.sink.stop_after=100000",
+        *listen(port),
         cwd=tmp_path,
     )
-    time.sleep(4.0)
+    wait_until_flowing(port)
+    time.sleep(0.5)  # some run time to record
     children = list(children_of(up.pid))
     assert len(children) == 4, children  # three nodes and the recorder
     up.send_signal(signal.SIGINT)

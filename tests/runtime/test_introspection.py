@@ -4,11 +4,20 @@
 from __future__ import annotations
 
 import json
+import signal
 import time
 from pathlib import Path
 
 import pytest
-from hil_testkit import DEMO, listen, pick_port, read_mcap, run_hil, run_hil_async
+from hil_testkit import (
+    DEMO,
+    listen,
+    pick_port,
+    read_mcap,
+    run_hil,
+    run_hil_async,
+    wait_until_flowing,
+)
 
 
 @pytest.mark.slow
@@ -20,13 +29,13 @@ def test_topics_and_echo_see_a_live_stack(tmp_path: Path) -> None:
         "--clock",
         "realtime",
         "--duration",
-        "8",
+        "60",
         "--no-record",
         *listen(port),
         cwd=tmp_path,
     )
     try:
-        time.sleep(3.0)
+        wait_until_flowing(port, "hil/demo/signal/summary")
         connect = ["--connect", f"tcp/127.0.0.1:{port}"]
         topics = run_hil("topics", *connect, "--duration", "2", cwd=tmp_path, timeout=30)
         echo = run_hil(
@@ -43,6 +52,7 @@ def test_topics_and_echo_see_a_live_stack(tmp_path: Path) -> None:
             timeout=30,
         )
     finally:
+        up.send_signal(signal.SIGINT)  # the stack ran long enough: end it now
         up.communicate(timeout=60)
     assert topics.returncode == 0, topics.stderr
     rates = {
@@ -67,13 +77,13 @@ def test_echo_gives_up_when_nothing_is_published(tmp_path: Path) -> None:
         "--clock",
         "realtime",
         "--duration",
-        "4",
+        "60",
         "--no-record",
         *listen(port),
         cwd=tmp_path,
     )
     try:
-        time.sleep(2.0)
+        wait_until_flowing(port)
         echo = run_hil(
             "echo",
             "no/such/topic",
@@ -85,6 +95,7 @@ def test_echo_gives_up_when_nothing_is_published(tmp_path: Path) -> None:
             timeout=30,
         )
     finally:
+        up.send_signal(signal.SIGINT)
         up.communicate(timeout=60)
     assert echo.returncode == 1
     assert echo.stdout == ""
