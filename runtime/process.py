@@ -22,7 +22,7 @@ from typing import Any
 import zenoh
 
 from runtime import keys, transport
-from runtime.binding import Binding, Local, deliver, deliver_encoded
+from runtime.binding import Binding, Local, deliver
 from runtime.codec import Registry, attachment, parse_attachment
 from runtime.config import Stack
 from runtime.node import NS
@@ -47,11 +47,12 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
 
 
 def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], None]:
-    """The subscriber callback of ``topic``: the origin from the attachment, the payload decoded
-    and buffered by ``readers`` (as ``deliver_encoded`` does; one reader, the usual case, is
-    called straight)."""
-    if len(readers) == 1:
-        receive = readers[0].receiver(topic)
+    """The subscriber callback of ``topic``: the origin from the attachment, the payload checked
+    and kept by each of ``readers`` (``Binding.receiver``: every reader counts a reject, as in
+    a process of its own, and decodes only what its steps read)."""
+    receivers = [reader.receiver(topic) for reader in readers]
+    if len(receivers) == 1:
+        (receive,) = receivers
 
         def one(sample: zenoh.Sample) -> None:
             extra = sample.attachment
@@ -63,7 +64,9 @@ def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], 
     def many(sample: zenoh.Sample) -> None:
         extra = sample.attachment
         header = parse_attachment(extra.to_bytes() if extra is not None else None)
-        deliver_encoded(readers, topic, sample.payload.to_bytes(), header[2] if header else None)
+        data, origin = sample.payload.to_bytes(), header[2] if header else None
+        for receive in receivers:
+            receive(data, origin)
 
     return many
 

@@ -6,15 +6,18 @@ from __future__ import annotations
 
 import json
 import math
+import time
 
 import msgspec
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from runtime import transport
 from runtime.binding import Binding, deliver
-from runtime.codec import Registry, Reject, decode_checked, stamp_ns, stamp_of
+from runtime.codec import Registry, Reject, attachment, decode_checked, stamp_ns, stamp_of
 from runtime.config import from_dict
+from runtime.process import wire_reader
 from runtime.schema import Invalid
 
 REGISTRY = Registry()
@@ -237,3 +240,28 @@ def test_bad_outputs_in_process_are_counted_as_over_the_wire(bindings):
     deliver(topic, message, seq, 20 * MS, 20 * MS, [a, b])
     assert a.rejects.counts == b.rejects.counts == {("signal/raw", "range"): 1}
     assert a.buffers[topic].latest_before(10**12) is None
+
+
+def test_a_wire_topic_read_twice_in_one_process_is_checked_and_kept_by_each_reader(bindings):
+    """Over Zenoh (one real session, local delivery): both readers keep the bytes and decode
+    only what they read, each its own copy; a bad message is counted by both."""
+    _, a, b = bindings
+    good = REGISTRY.encode("demo.Signal", {"value": 0.5}, 20 * MS, 0)
+    bad = REGISTRY.encode("demo.Signal", {"value": 2e6}, 40 * MS, 1)
+    key = "unit/signal/raw"
+    with transport.router({"listen": [transport.free_local_endpoint()]}) as session:
+        sub = session.declare_subscriber(key, wire_reader("signal/raw", [a, b]))
+        pub = transport.reliable_publisher(session, key)
+        for data, t_ns, seq in ((good, 20 * MS, 0), (bad, 40 * MS, 1)):
+            pub.put(data, attachment=attachment(t_ns, seq, t_ns))
+        deadline = time.monotonic() + 10.0
+        while b.rejects.total < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        sub.undeclare()
+    assert a.rejects.counts == b.rejects.counts == {("signal/raw", "range"): 1}
+    assert [type(e[1]) for r in (a, b) for e in r.buffers["signal/raw"]._queue] == [bytes] * 2
+    seen_a = a.buffers["signal/raw"].latest_before(10**12)
+    seen_b = b.buffers["signal/raw"].latest_before(10**12)
+    assert seen_a == seen_b == REGISTRY.decode("demo.Signal", good)
+    assert seen_a is not seen_b
+    assert a.buffers["signal/raw"].origin == 20 * MS
