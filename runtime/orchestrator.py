@@ -9,8 +9,9 @@ Ctrl-C, on ``--duration``, when a node asks to end the run, or when a node dies 
 ``on_failure`` policy says abort. A process hosts one or more nodes: when it dies, each of its
 nodes is dead, and a restart starts the whole process again.
 
-Rooms: the clock loops live in ``runtime/executors/`` (the orchestrator only starts the run and
-follows the lockstep progress markers), health and restarts in ``runtime/health.py`` (every
+Rooms: the clock loops live in ``runtime/executors/``, with what ``hil up`` watches of each
+(``lockstep.follow``: the progress markers, the end, a stall; ``realtime.follow``: the epoch,
+the duration, stop requests), health and restarts in ``runtime/health.py`` (every
 death, restart and return is logged on stderr and, in real time, published on ``health/nodes``,
 which the recorder keeps and the supervisor reads; lockstep restarts nothing and publishes no
 health topic, which keeps its stream equal to the in-process one). The orchestrator composes
@@ -54,12 +55,13 @@ from runtime.codec import Registry, Reject, attachment
 from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
     EXIT_INTERRUPTED,
-    EXIT_MISSION_FAILED,
     EXIT_OK,
     EXIT_RUNTIME,
     RunResult,
+    Watch,
+    lockstep,
+    realtime,
 )
-from runtime.executors.lockstep import Frontier, parse_marker, watched_nodes
 from runtime.health import Health, NodeHealth
 from runtime.node import NS
 from runtime.process import query_info
@@ -68,12 +70,6 @@ from runtime.schema import Check, Invalid, compile_schema
 from runtime.status import StatusBoard
 
 log = logging.getLogger("hil.up")
-
-START_MARGIN_S = 0.3
-"""Real time: the epoch is set this far after every node is ready, so all start at t = 0."""
-
-WATCH_PERIOD_S = 0.05
-"""Lockstep: how often the orchestrator looks at the processes' progress [s of wall time]."""
 
 SATELLITE_GRACE_S = 10.0
 """A satellite whose primary is out of reach this long [s of run time] after the end of the
@@ -191,10 +187,9 @@ class Orchestrator:
         self._inject_pubs: dict[str, zenoh.Publisher] = {}
         self.session: zenoh.Session | None = None
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
-        self.markers: dict[str, bytes] = {}
-        """Lockstep: the latest progress marker of each process (parsed by the watcher only)."""
-        self.marker_events: queue.SimpleQueue = queue.SimpleQueue()
-        """Lockstep: every marker that says done or stop, in arrival order."""
+        self.markers = lockstep.MarkerInbox()
+        self.frontier = lockstep.Frontier({name: i for i, name in enumerate(stack.nodes)})
+        """Lockstep: every node's progress as the markers tell it."""
         self.requests: queue.SimpleQueue = queue.SimpleQueue()
         self.interrupted = threading.Event()
         self._argv: dict[str, list[str]] = {}
@@ -270,13 +265,6 @@ class Orchestrator:
         if ack is None or not (name == RECORDER or (known and "seqs" in ack)):
             return
         self.acks.put((name, ack))
-
-    def _on_marker(self, sample: zenoh.Sample) -> None:
-        data = sample.payload.to_bytes()
-        if b'"done"' in data or b'"stop"' in data:
-            self.marker_events.put(data)  # never overwritten by a later marker (or garbage)
-        else:
-            self.markers[str(sample.key_expr)] = data
 
     def _on_request(self, sample: zenoh.Sample) -> None:
         name = keys.node_of_token(str(sample.key_expr))
@@ -377,82 +365,28 @@ class Orchestrator:
         )
 
     # --- clocks ---
-    def _lockstep(self) -> tuple[int, str, float]:
-        """Start the data-driven lockstep and follow the progress markers until every process
-        is done (duration or a stop request), a node dies, or nobody progresses any more."""
-        stack = self.stack
-        frontier = Frontier({name: i for i, name in enumerate(stack.nodes)})
-        periods = {name: node.period_ns for name, node in stack.nodes.items()}
-        step_timeout = stack.config["clock"]["step_timeout"]
-        watched = watched_nodes(stack)
-        self.info["started"] = True
-        self.expect = frontier.seqs
-        last_news = time.monotonic()
-        seen: dict[str, bytes] = {}
-        while True:
-            time.sleep(WATCH_PERIOD_S)
-            news = [d for k, d in list(self.markers.items()) if seen.get(k) is not d]
-            seen.update(self.markers)
-            while not self.marker_events.empty():
-                news.append(self.marker_events.get())
-            for data in news:
-                last_news = time.monotonic()
-                marker = parse_marker(data)
-                if marker is None:
-                    log.warning("dropped a malformed progress marker: %r", data[:80])
-                else:
-                    frontier.update(marker)
-            t = max(0, min(frontier.through[n] for n in watched)) / NS if watched else 0.0
+    def _watch(self, chores: Callable[[], None]) -> Watch:
+        def set_time(t: float) -> None:
             self.status.sim_time = t
-            if frontier.done >= set(stack.nodes):
-                stop = frontier.stop
-                if stop is not None:
-                    code = EXIT_OK if stop.ok else EXIT_MISSION_FAILED
-                    return code, stop.reason, stop.t_ns / NS
-                end = self.info.get("end_ns", 0) / NS
-                return EXIT_OK, f"duration {self.options.duration:g} s reached", end
-            if self.interrupted.is_set():
-                return EXIT_INTERRUPTED, "interrupted", t
-            reason = self.health.check()
-            if reason:
-                return EXIT_RUNTIME, reason, t
-            if not self.faults.empty():
-                self._serve()
-            if time.monotonic() - last_news > step_timeout:
-                waiting = {
-                    n: frontier.through[n] - frontier.through[n] % periods[n] + periods[n]
-                    for n in stack.nodes
-                    if n not in frontier.done and (n in watched or watched <= frontier.done)
-                }
-                due = min(waiting.values(), default=0)
-                late = sorted(n for n, next_t in waiting.items() if next_t == due)
-                return (
-                    EXIT_RUNTIME,
-                    f"t = {due / NS:g} s: no step from {late} within {step_timeout:g} s",
-                    t,
-                )
+
+        return Watch(self.interrupted, self.health.check, chores, set_time)
+
+    def _serve_faults(self) -> None:
+        """Lockstep's chores: queued fault requests only (lockstep publishes no health)."""
+        if not self.faults.empty():
+            self._serve()
+
+    def _lockstep(self) -> tuple[int, str, float]:
+        """Start the data-driven lockstep and follow it (``lockstep.follow``)."""
+        self.info["started"] = True
+        self.expect = self.frontier.seqs
+        watch = self._watch(self._serve_faults)
+        return lockstep.follow(self.stack, self.info, self.frontier, self.markers, watch)
 
     def _realtime(self) -> tuple[int, str, float]:
-        epoch = time.time_ns() + int(START_MARGIN_S * NS)
-        self.info.update(epoch_ns=epoch, epoch_wall_ns=epoch, started=True)
-        duration = self.options.duration
-        while True:
-            now = time.time_ns()
-            t = max(0.0, (now - epoch) * self.warp / NS)
-            self.status.sim_time = t
-            if duration is not None and t >= duration:
-                return EXIT_OK, f"duration {duration:g} s reached", t
-            if self.interrupted.is_set():
-                return EXIT_INTERRUPTED, "interrupted", t
-            reason = self.health.check()
-            if reason:
-                return EXIT_RUNTIME, reason, t
-            self._serve()
-            try:
-                request = self.requests.get(timeout=0.05)
-            except queue.Empty:
-                continue
-            return (EXIT_OK if request["ok"] else EXIT_MISSION_FAILED), request["reason"], t
+        """Set the epoch and follow the real-time run (``realtime.follow``)."""
+        watch = self._watch(self._serve)
+        return realtime.follow(self.info, self.options.duration, self.requests, watch)
 
     # --- the run ---
     def run(self, stack_file: Path) -> RunResult:
@@ -482,9 +416,8 @@ class Orchestrator:
             ]
             self.session = session
             if self.mode == "lockstep" and not self.satellite:
-                subs.append(
-                    session.declare_subscriber(keys.progresses(self.vehicle), self._on_marker)
-                )
+                progress = keys.progresses(self.vehicle)
+                subs.append(session.declare_subscriber(progress, self.markers.on_sample))
             if not self.satellite:
                 subs.append(
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)

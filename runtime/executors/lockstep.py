@@ -20,6 +20,7 @@ for the orchestrator's ``@clock/stop`` to send its final statistics and acknowle
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,11 +30,19 @@ import zenoh
 
 from runtime import keys, transport
 from runtime.config import Stack
-from runtime.executors import EXIT_OK
+from runtime.executors import (
+    EXIT_MISSION_FAILED,
+    EXIT_OK,
+    EXIT_RUNTIME,
+    Watch,
+)
 from runtime.node import NS
 from runtime.process import ProcessHost, query_info
 
 log = logging.getLogger("hil.lockstep")
+
+WATCH_PERIOD_S = 0.05
+"""How often ``hil up`` looks at the processes' progress [s of wall time]."""
 
 
 @dataclass(frozen=True)
@@ -278,3 +287,76 @@ def run(host: ProcessHost) -> int:
         except TimeoutError:
             log.warning("%s: the orchestrator has not started the run yet", host.name)
     return loop.run()
+
+
+class MarkerInbox:
+    """The progress markers as ``hil up`` hears them (from a transport thread): the latest of
+    each process, and every one that says done or stop (never overwritten by a later marker or
+    garbage); parsed by the watcher only."""
+
+    def __init__(self) -> None:
+        self.latest: dict[str, bytes] = {}
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
+        self._seen: dict[str, bytes] = {}
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        if b'"done"' in data or b'"stop"' in data:
+            self.events.put(data)
+        else:
+            self.latest[str(sample.key_expr)] = data
+
+    def news(self) -> list[bytes]:
+        """The markers that came in since the last call."""
+        latest = list(self.latest.items())
+        news = [data for key, data in latest if self._seen.get(key) is not data]
+        self._seen.update(latest)
+        while not self.events.empty():
+            news.append(self.events.get())
+        return news
+
+
+def follow(
+    stack: Stack, info: dict, frontier: Frontier, inbox: MarkerInbox, watch: Watch
+) -> tuple[int, str, float]:
+    """``hil up``'s side of a lockstep run (started: ``info["started"]``): fold the markers into
+    ``frontier`` until every process is done (the end of the run or a stop request), a node
+    dies, the run is interrupted or nobody progresses any more; (exit code, reason, run time)."""
+    periods = {name: node.period_ns for name, node in stack.nodes.items()}
+    step_timeout = stack.config["clock"]["step_timeout"]
+    watched = watched_nodes(stack)
+    last_news = time.monotonic()
+    while True:
+        time.sleep(WATCH_PERIOD_S)
+        for data in inbox.news():
+            last_news = time.monotonic()
+            marker = parse_marker(data)
+            if marker is None:
+                log.warning("dropped a malformed progress marker: %r", data[:80])
+            else:
+                frontier.update(marker)
+        t = max(0, min(frontier.through[n] for n in watched)) / NS if watched else 0.0
+        watch.set_time(t)
+        if frontier.done >= set(stack.nodes):
+            stop = frontier.stop
+            if stop is not None:
+                code = EXIT_OK if stop.ok else EXIT_MISSION_FAILED
+                return code, stop.reason, stop.t_ns / NS
+            end = info.get("end_ns", 0)
+            return EXIT_OK, f"duration {end / NS:g} s reached", end / NS
+        ended = watch.verdict(t)
+        if ended is not None:
+            return ended
+        if time.monotonic() - last_news > step_timeout:
+            waiting = {
+                n: frontier.through[n] - frontier.through[n] % periods[n] + periods[n]
+                for n in stack.nodes
+                if n not in frontier.done and (n in watched or watched <= frontier.done)
+            }
+            due = min(waiting.values(), default=0)
+            late = sorted(n for n, next_t in waiting.items() if next_t == due)
+            return (
+                EXIT_RUNTIME,
+                f"t = {due / NS:g} s: no step from {late} within {step_timeout:g} s",
+                t,
+            )

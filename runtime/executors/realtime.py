@@ -21,12 +21,20 @@ counted as overruns of every node due in them."""
 from __future__ import annotations
 
 import math
+import queue
 import time
 from collections.abc import Sequence
 
-from runtime.executors import EXIT_OK
+from runtime.executors import (
+    EXIT_MISSION_FAILED,
+    EXIT_OK,
+    Watch,
+)
 from runtime.node import NS
 from runtime.process import ProcessHost, query_info
+
+START_MARGIN_S = 0.3
+"""The epoch is set this far after every node is ready, so all start at t = 0."""
 
 PHASE_SPREAD = 0.5
 """The phases of a process lie within this fraction of its base period: the last node still
@@ -96,3 +104,27 @@ def run(host: ProcessHost) -> int:
     serve(host)
     host.final_ack()
     return EXIT_OK
+
+
+def follow(
+    info: dict, duration: float | None, requests: queue.SimpleQueue, watch: Watch
+) -> tuple[int, str, float]:
+    """``hil up``'s side of a real-time run: set the epoch (``info``), then watch until the
+    duration, a node's stop request (``requests``), a death that ends the run or an interrupt;
+    (exit code, reason, run time)."""
+    epoch = time.time_ns() + int(START_MARGIN_S * NS)
+    info.update(epoch_ns=epoch, epoch_wall_ns=epoch, started=True)
+    warp = float(info["warp"])
+    while True:
+        t = max(0.0, (time.time_ns() - epoch) * warp / NS)
+        watch.set_time(t)
+        if duration is not None and t >= duration:
+            return EXIT_OK, f"duration {duration:g} s reached", t
+        ended = watch.verdict(t)
+        if ended is not None:
+            return ended
+        try:
+            request = requests.get(timeout=0.05)
+        except queue.Empty:
+            continue
+        return (EXIT_OK if request["ok"] else EXIT_MISSION_FAILED), request["reason"], t
