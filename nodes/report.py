@@ -7,31 +7,32 @@ next to it.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
+import msgspec
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
 
 from nodes.common import current, wrap
+from runtime.mcap_log import read_messages
 
 NS = 1_000_000_000
 TOPICS = ("truth/state", "nav/current", "mission/status", "thrusters/state")
 
 
 def read_topics(path: Path, topics: tuple[str, ...] = TOPICS) -> dict[str, list[dict]]:
-    """Decoded messages of ``topics`` in log order; a file cut short yields what it holds."""
+    """Decoded messages of ``topics``, each topic in the order it was recorded (its log order);
+    a file cut short yields what it holds."""
     out: dict[str, list[dict]] = {t: [] for t in topics}
-    with open(path, "rb") as f:
-        try:
-            for _, channel, message in make_reader(f).iter_messages(topics=list(topics)):
-                out[channel.topic].append(json.loads(message.data))
-        except (McapError, EOFError, ValueError):
-            pass  # a file cut short by a crash: keep what was read
+    decode = msgspec.json.Decoder().decode
+    try:
+        for message in read_messages(path, topics):
+            out[message.topic].append(decode(message.data))
+    except (McapError, EOFError, ValueError):
+        pass  # a file cut short by a crash: keep what was read
     return out
 
 

@@ -1,4 +1,5 @@
-"""Writing runs to MCAP: one channel per topic, json + jsonschema, schema name = message type.
+"""Writing runs to MCAP: one channel per topic, json + jsonschema, schema name = message type;
+and reading their messages back fast (``read_messages``).
 
 Chunks are zstd-compressed and closed at ``chunk_size`` bytes or every ``flush_period`` seconds
 of wall time, whichever comes first, so a crash loses at most the last second: every finished
@@ -17,11 +18,15 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Collection, Iterable, Iterator
+from io import BytesIO
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-from mcap.records import MessageIndex
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Message, MessageIndex
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import CompressionType, Writer
 
 from runtime.codec import Registry
@@ -30,6 +35,9 @@ PROFILE = ""
 
 _MESSAGE = struct.Struct("<BQHIQQ")
 """A Message record's head: opcode 0x05, record length, channel, sequence, log and publish time."""
+
+_RECORD = struct.Struct("<BQ")
+"""Any record's head: opcode and length."""
 
 AddMessage = Callable[[int, int, bytes, int, int], None]
 
@@ -89,6 +97,74 @@ def fast_add_message(writer: Writer) -> AddMessage:
             finalize()
 
     return add
+
+
+class Recorded(NamedTuple):
+    """One message read back from an MCAP file (``read_messages``)."""
+
+    topic: str
+    sequence: int
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator[Recorded]:
+    """The messages of ``topics`` (every topic when None) in file order.
+
+    What mcap's reader gives with ``log_time_order=False``, about five times faster: mcap reads
+    the records and decompresses the chunks, but a chunk's messages are split with one
+    ``struct`` call each and only the wanted ones are kept. A file cut short yields what it
+    holds, then raises as mcap's reader does (``McapError``, ``EOFError``; a record that does
+    not parse, ``ValueError``)."""
+    want = None if topics is None else set(topics)
+    channels: dict[int, str | None] = {}
+
+    def channel(record: Channel) -> None:
+        channels[record.id] = record.topic if want is None or record.topic in want else None
+
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream, emit_chunks=True).records:
+                if isinstance(record, Chunk):
+                    data = get_chunk_data_stream(record)[0].read(record.uncompressed_size)
+                    yield from _chunk_messages(data, channels, channel)
+                elif isinstance(record, Channel):
+                    channel(record)
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id)
+                    if topic is not None:
+                        yield Recorded(
+                            topic,
+                            record.sequence,
+                            record.log_time,
+                            record.publish_time,
+                            record.data,
+                        )
+        except struct.error as error:
+            raise ValueError(f"{path}: a record does not parse (cut short?): {error}") from None
+
+
+def _chunk_messages(
+    data: bytes, channels: dict[int, str | None], channel: Callable[[Channel], None]
+) -> Iterator[Recorded]:
+    """The wanted messages of one chunk's records (``read_messages``)."""
+    head, record_head = _MESSAGE.unpack_from, _RECORD.unpack_from
+    pos, end = 0, len(data)
+    while pos < end:
+        opcode, length = record_head(data, pos)
+        if opcode == Opcode.MESSAGE:
+            _, _, channel_id, sequence, log_time, publish_time = head(data, pos)
+            topic = channels.get(channel_id)
+            if topic is not None:
+                yield Recorded(
+                    topic, sequence, log_time, publish_time, data[pos + 31 : pos + 9 + length]
+                )
+        elif opcode == Opcode.CHANNEL:
+            channel(Channel.read(ReadDataStream(BytesIO(data[pos + 9 : pos + 9 + length]))))
+        pos += 9 + length
+    if pos != end:
+        raise struct.error(f"the last record runs {pos - end} bytes past the chunk")
 
 
 class RunLog:

@@ -20,9 +20,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from mcap.reader import make_reader
-
 from runtime import keys
+from runtime.mcap_log import read_messages
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
 """A run's result: every bound held, a bound failed, or the run did not finish (the reason)."""
@@ -75,15 +74,14 @@ def stream_digest(path: Path) -> str:
     own headers are left out, so equal streams give equal digests whoever recorded them."""
     per_topic: dict[str, Any] = {}
     stats = keys.stats("")
-    with open(path, "rb") as stream:
-        for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
-            if channel.topic.startswith(stats):
-                continue
-            h = per_topic.setdefault(channel.topic, hashlib.sha256())
-            h.update(message.publish_time.to_bytes(8, "little"))
-            h.update(message.sequence.to_bytes(8, "little"))
-            h.update(len(message.data).to_bytes(8, "little"))
-            h.update(message.data)
+    for message in read_messages(path):
+        if message.topic.startswith(stats):
+            continue
+        h = per_topic.setdefault(message.topic, hashlib.sha256())
+        h.update(message.publish_time.to_bytes(8, "little"))
+        h.update(message.sequence.to_bytes(8, "little"))
+        h.update(len(message.data).to_bytes(8, "little"))
+        h.update(message.data)
     total = hashlib.sha256()
     for topic in sorted(per_topic):
         total.update(topic.encode() + b"\0" + per_topic[topic].digest())

@@ -10,10 +10,11 @@ import time
 
 import pytest
 from hil_testkit import DEMO, hil_argv, read_mcap
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from runtime.codec import Registry
-from runtime.mcap_log import McapLog, WriterProcess
+from runtime.mcap_log import McapLog, WriterProcess, read_messages
 
 REGISTRY = Registry()
 
@@ -136,3 +137,38 @@ def test_hil_sim_records_the_same_messages_with_either_writer(tmp_path):
     for topic in process.data_topics():
         assert process.payloads(topic) == inline.payloads(topic), topic
     assert process.metadata["recording"] == inline.metadata["recording"]
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    """A ``hil sim`` recording of the demo stack, in many small chunks."""
+    path = tmp_path_factory.mktemp("read") / "demo.mcap"
+    argv = ["sim", str(DEMO), "--record", str(path), "--set", "record.chunk_size=4096", "--quiet"]
+    done = subprocess.run([*hil_argv(), *argv], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    return path
+
+
+def mcap_messages(path, topics=None) -> list[tuple]:
+    """What mcap's own reader gives, in file order, as ``read_messages`` tuples."""
+    with open(path, "rb") as stream:
+        found = make_reader(stream).iter_messages(topics=topics, log_time_order=False)
+        return [(c.topic, m.sequence, m.log_time, m.publish_time, m.data) for _, c, m in found]
+
+
+@pytest.mark.parametrize("topics", [None, ["signal/filtered", "stats/sink"], ["no/such/topic"]])
+def test_read_messages_gives_what_mcaps_reader_gives(demo_run, topics):
+    expected = mcap_messages(demo_run, topics)
+    assert [tuple(m) for m in read_messages(demo_run, topics)] == expected
+    assert topics == ["no/such/topic"] or len(expected) > 100
+
+
+def test_a_file_cut_short_reads_as_far_as_it_goes_then_raises(demo_run, tmp_path):
+    whole = [tuple(m) for m in read_messages(demo_run)]
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(demo_run.read_bytes()[: demo_run.stat().st_size * 6 // 10])
+    got = []
+    with pytest.raises((McapError, EOFError, ValueError)):
+        for message in read_messages(cut):
+            got.append(tuple(message))
+    assert 0 < len(got) < len(whole) and got == whole[: len(got)]
