@@ -24,10 +24,11 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, MessageIndex
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
-from mcap.writer import CompressionType, Writer
+from mcap.records import Channel, Chunk, MessageIndex
+from mcap.stream_reader import get_chunk_data_stream
+from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
 from runtime.codec import Registry
 
@@ -112,11 +113,11 @@ class Recorded(NamedTuple):
 def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator[Recorded]:
     """The messages of ``topics`` (every topic when None) in file order.
 
-    What mcap's reader gives with ``log_time_order=False``, about five times faster: mcap reads
-    the records and decompresses the chunks, but a chunk's messages are split with one
-    ``struct`` call each and only the wanted ones are kept. A file cut short yields what it
-    holds, then raises as mcap's reader does (``McapError``, ``EOFError``; a record that does
-    not parse, ``ValueError``)."""
+    What mcap's reader gives with ``log_time_order=False``, several times faster: mcap's record
+    classes read the channels, chunks and messages, chunks are decompressed as mcap does, but a
+    chunk's messages are split with one ``struct`` call each, only the wanted ones are kept, and
+    the indexes are skipped, not parsed. A file cut short yields what it holds, then raises
+    (``EndOfFile``, a ``McapError``; a record that does not parse, ``ValueError``)."""
     want = None if topics is None else set(topics)
     channels: dict[int, str | None] = {}
 
@@ -124,25 +125,42 @@ def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator
         channels[record.id] = record.topic if want is None or record.topic in want else None
 
     with open(path, "rb") as stream:
+        if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+            raise InvalidMagic(0)
         try:
-            for record in StreamReader(stream, emit_chunks=True).records:
-                if isinstance(record, Chunk):
-                    data = get_chunk_data_stream(record)[0].read(record.uncompressed_size)
+            while True:
+                head = stream.read(_RECORD.size)
+                if len(head) < _RECORD.size:
+                    raise EndOfFile()
+                opcode, length = _RECORD.unpack(head)
+                if opcode == Opcode.FOOTER:
+                    return
+                if opcode not in _READ:
+                    stream.seek(length, os.SEEK_CUR)
+                    continue
+                body = stream.read(length)
+                if len(body) < length:
+                    raise EndOfFile()
+                if opcode == Opcode.CHUNK:
+                    chunk = Chunk.read(ReadDataStream(BytesIO(body)))
+                    data = get_chunk_data_stream(chunk)[0].read(chunk.uncompressed_size)
                     yield from _chunk_messages(data, channels, channel)
-                elif isinstance(record, Channel):
-                    channel(record)
-                elif isinstance(record, Message):
-                    topic = channels.get(record.channel_id)
+                elif opcode == Opcode.CHANNEL:
+                    channel(Channel.read(ReadDataStream(BytesIO(body))))
+                else:
+                    channel_id, sequence, log_time, publish_time = _MESSAGE_FIELDS.unpack_from(body)
+                    topic = channels.get(channel_id)
                     if topic is not None:
-                        yield Recorded(
-                            topic,
-                            record.sequence,
-                            record.log_time,
-                            record.publish_time,
-                            record.data,
-                        )
+                        yield Recorded(topic, sequence, log_time, publish_time, body[22:])
         except struct.error as error:
             raise ValueError(f"{path}: a record does not parse (cut short?): {error}") from None
+
+
+_READ = {Opcode.CHUNK, Opcode.CHANNEL, Opcode.MESSAGE}
+"""The records ``read_messages`` reads; it skips the others (schemas, indexes, metadata...)."""
+
+_MESSAGE_FIELDS = struct.Struct("<HIQQ")
+"""A Message record's fields before its data: channel, sequence, log and publish time."""
 
 
 def _chunk_messages(
