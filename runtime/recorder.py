@@ -1,10 +1,14 @@
 """The recorder process: every message under ``hil/<vehicle>/**`` into one MCAP file.
 
-A Zenoh callback only appends (key, bytes, receive time) to an unbounded queue, so the
-transport never waits on disk; a writer thread drains it into the MCAP file. Publishers use
-BLOCK congestion control, so nothing is dropped on the way. At the end the orchestrator sends
-the last seq of every topic; the recorder drains until it has them, then writes the seq-gap
-counts into the file's metadata and the summary.
+A writer thread writes what arrives into the MCAP file; the transport never waits on disk. In
+real time a Zenoh callback appends (key, bytes, receive time) to an unbounded queue that the
+writer drains, so the receive time is taken on arrival. In lockstep the receive time is the
+latest stamp seen, so arrival order is all that counts: the messages wait in a Zenoh FIFO that
+the writer itself drains, every ``INBOX_POLL_S`` when it runs dry, with no Python thread woken
+per message (``INBOX_CAPACITY`` of them; a full FIFO holds the transport back, it never drops).
+Publishers use BLOCK congestion control, so nothing is dropped on the way. At the end the
+orchestrator sends the last seq of every topic; the recorder drains until it has them, then
+writes the seq-gap counts into the file's metadata and the summary.
 
 The same ``Recorder`` runs in two places: in the ``hil record`` process of the primary, under
 the identity ``recorder`` (its liveliness token, its acknowledgements, and the orchestrator's
@@ -38,6 +42,12 @@ from runtime.mcap_log import McapLog
 from runtime.process import query_info
 
 log = logging.getLogger("hil.recorder")
+
+INBOX_CAPACITY = 65536
+"""Lockstep: messages the recorder's FIFO holds before the transport waits for the writer."""
+
+INBOX_POLL_S = 0.002
+"""Lockstep: the writer's sleep when its FIFO is empty [s]."""
 
 
 def versions() -> dict[str, str]:
@@ -116,9 +126,17 @@ class Recorder:
         self.summary: dict[str, Any] = {}
         """What ``_close`` found: messages, seq gaps, what was missing at the end, the path."""
         self.done = threading.Event()
+        data = keys.all_data(self.vehicle)
+        self._inbox: zenoh.Subscriber | None = None
+        if self.lockstep:
+            self._inbox = session.declare_subscriber(
+                data, zenoh.handlers.FifoChannel(INBOX_CAPACITY)
+            )
+            self._subs = [self._inbox]
+        else:
+            self._subs = [session.declare_subscriber(data, self._on_data)]
         self._writer = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._writer.start()
-        self._subs = [session.declare_subscriber(keys.all_data(self.vehicle), self._on_data)]
         self._ack: zenoh.Publisher | None = None
         self._token: zenoh.LivelinessToken | None = None
         if identity is not None:
@@ -137,12 +155,33 @@ class Recorder:
             return self.latest
         return self.epoch + int((time.time_ns() - self.epoch) * self.warp)
 
-    def _on_data(self, sample: zenoh.Sample) -> None:
+    def _entry(self, sample: zenoh.Sample) -> tuple[str, bytes, int, tuple | None]:
+        """(key, payload, receive time, attachment header) of one arriving message."""
         extra = sample.attachment
         header = parse_attachment(extra.to_bytes() if extra is not None else None)
         if header is not None and header[0] > self.latest:
             self.latest = header[0]
-        self.queue.put((str(sample.key_expr), sample.payload.to_bytes(), self.now(), header))
+        return str(sample.key_expr), sample.payload.to_bytes(), self.now(), header
+
+    def _on_data(self, sample: zenoh.Sample) -> None:
+        self.queue.put(self._entry(sample))
+
+    def _next(self, timeout: float) -> tuple[str, bytes, int, tuple | None]:
+        """The next control request or message (control first); queue.Empty after ``timeout``
+        [s] with neither."""
+        inbox = self._inbox
+        if inbox is None:
+            return self.queue.get(timeout=timeout)
+        deadline = time.monotonic() + timeout
+        while True:
+            if not self.queue.empty():
+                return self.queue.get()
+            sample = inbox.try_recv()
+            if sample is not None:
+                return self._entry(sample)
+            if time.monotonic() >= deadline:
+                raise queue.Empty
+            time.sleep(INBOX_POLL_S)
 
     def start(self, info: dict) -> None:
         """The clock is known: set the time domain and write the run metadata first."""
@@ -169,7 +208,7 @@ class Recorder:
         deadline = 0.0
         while True:
             try:
-                key, data, t_recv, header = self.queue.get(timeout=0.2)
+                key, data, t_recv, header = self._next(timeout=0.2)
             except queue.Empty:
                 log_.maybe_flush()
                 if expect is not None and (self._caught_up(expect) or time.monotonic() > deadline):
