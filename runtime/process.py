@@ -31,6 +31,10 @@ log = logging.getLogger("hil.node")
 
 INFO_POLL_S = 0.05
 
+INBOX_CAPACITY = 65536
+"""Lockstep: messages an input's FIFO holds before the transport waits for the process to take
+them (it takes them before each step and whenever it wakes while waiting)."""
+
 
 def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeout: float) -> dict:
     """Ask the orchestrator for the clock (mode, epoch, warp); wait until it answers."""
@@ -101,18 +105,22 @@ class ProcessHost:
                 side = self.local_readers if topic in local_outputs else remote_inputs
                 side.setdefault(topic, []).append(binding)
         self.remote_inputs = remote_inputs
-        self._subscribers = [
-            session.declare_subscriber(keys.data(self.vehicle, topic), wire_reader(topic, rs))
-            for topic, rs in remote_inputs.items()
+        self._inboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
+        """Lockstep: each input's FIFO and what takes a message from it (see ``drain``)."""
+        self._subscribers: list[zenoh.Subscriber] = []
+        inputs = [(topic, rs, zenoh.Locality.ANY) for topic, rs in remote_inputs.items()]
+        inputs += [  # what another session puts on a topic published here
+            (topic, rs, zenoh.Locality.REMOTE) for topic, rs in self.local_readers.items()
         ]
-        self._subscribers += [  # what another session puts on a topic published here
-            session.declare_subscriber(
-                keys.data(self.vehicle, topic),
-                wire_reader(topic, rs),
-                allowed_origin=zenoh.Locality.REMOTE,
-            )
-            for topic, rs in self.local_readers.items()
-        ]
+        for topic, readers, origin in inputs:
+            key, take = keys.data(self.vehicle, topic), wire_reader(topic, readers)
+            if info["mode"] == "lockstep":
+                fifo = zenoh.handlers.FifoChannel(INBOX_CAPACITY)
+                sub = session.declare_subscriber(key, fifo, allowed_origin=origin)
+                self._inboxes.append((sub, take))
+            else:
+                sub = session.declare_subscriber(key, take, allowed_origin=origin)
+            self._subscribers.append(sub)
         self._publishers = {
             topic: transport.reliable_publisher(session, keys.data(self.vehicle, topic))
             for b in self.bindings
@@ -134,6 +142,16 @@ class ProcessHost:
             liveliness.declare_token(keys.node_token(self.vehicle, b.node.name))
             for b in self.bindings
         ]
+
+    def drain(self) -> int:
+        """Lockstep: take every input message waiting in the FIFOs into the readers' buffers,
+        in this thread (no thread is woken per message); how many were taken."""
+        taken = 0
+        for sub, take in self._inboxes:
+            while (sample := sub.try_recv()) is not None:
+                take(sample)
+                taken += 1
+        return taken
 
     def _on_stop(self, sample: zenoh.Sample) -> None:
         self.halt()

@@ -29,6 +29,7 @@ import msgspec
 import zenoh
 
 from runtime import keys, transport
+from runtime.binding import Binding
 from runtime.config import Stack
 from runtime.executors import (
     EXIT_MISSION_FAILED,
@@ -43,6 +44,10 @@ log = logging.getLogger("hil.lockstep")
 
 WATCH_PERIOD_S = 0.05
 """How often ``hil up`` looks at the processes' progress [s of wall time]."""
+
+TAKE_POLL_S = 0.0002
+"""How often a process looks again for an input message a marker announced and that is not in
+yet [s of wall time] (rare: the marker comes after its messages)."""
 
 
 @dataclass(frozen=True)
@@ -220,10 +225,25 @@ class Lockstep:
                 late = frontier.pending(needs)
                 if not late:
                     return True
+                self.host.drain()  # a full FIFO would hold back the markers behind it
                 frontier.changed.wait(0.5)
                 if not warned and time.monotonic() - started > self.step_timeout:
                     log.error("%s: t = %.3f s: still waiting for %s", self.host.name, t / NS, late)
                     warned = True
+
+    def _take(self, binding: Binding, expect: dict[str, int]) -> None:
+        """Take the inputs waiting in the FIFOs until ``binding`` holds seq ``expect[topic]`` of
+        each topic (a marker follows its messages on the link, so one pass is the rule; else
+        poll, up to ``step_timeout``, then step with what there is)."""
+        host, buffers = self.host, binding.buffers
+        deadline = time.monotonic() + self.step_timeout
+        while True:
+            host.drain()
+            if all(buffers[t].last_seq >= seq for t, seq in expect.items()):
+                return
+            if host.stop.is_set() or time.monotonic() > deadline:
+                return
+            time.sleep(TAKE_POLL_S)
 
     def _marker(self, t: int, stop: Stop | None, done: bool = False) -> None:
         seqs = self.host.last_seqs()
@@ -253,8 +273,7 @@ class Lockstep:
                 break
             for binding in due:
                 expect = {t: frontier.seqs.get(t, -1) for t in self.inputs[binding.node.name]}
-                if expect:
-                    binding.wait_for(expect, self.step_timeout)
+                self._take(binding, expect)
                 host.step(binding, t)
                 request = binding.node.stop_request
                 if request is not None:
