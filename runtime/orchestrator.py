@@ -416,8 +416,7 @@ class Orchestrator:
             ]
             self.session = session
             if self.mode == "lockstep" and not self.satellite:
-                progress = keys.progresses(self.vehicle)
-                subs.append(session.declare_subscriber(progress, self.markers.on_sample))
+                subs.append(self.markers.declare(session, keys.progresses(self.vehicle)))
             if not self.satellite:
                 subs.append(
                     session.declare_queryable(keys.clock(self.vehicle, "info"), self._on_info)

@@ -20,7 +20,6 @@ for the orchestrator's ``@clock/stop`` to send its final statistics and acknowle
 from __future__ import annotations
 
 import logging
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -309,29 +308,26 @@ def run(host: ProcessHost) -> int:
 
 
 class MarkerInbox:
-    """The progress markers as ``hil up`` hears them (from a transport thread): the latest of
-    each process, and every one that says done or stop (never overwritten by a later marker or
-    garbage); parsed by the watcher only."""
+    """The progress markers as ``hil up`` hears them: every marker, in arrival order, waiting in
+    a Zenoh FIFO that the watcher drains (no thread is woken per marker; a full FIFO would hold
+    the transport back, never drop one)."""
+
+    CAPACITY = 65536
 
     def __init__(self) -> None:
-        self.latest: dict[str, bytes] = {}
-        self.events: queue.SimpleQueue = queue.SimpleQueue()
-        self._seen: dict[str, bytes] = {}
+        self._sub: zenoh.Subscriber | None = None
 
-    def on_sample(self, sample: zenoh.Sample) -> None:
-        data = sample.payload.to_bytes()
-        if b'"done"' in data or b'"stop"' in data:
-            self.events.put(data)
-        else:
-            self.latest[str(sample.key_expr)] = data
+    def declare(self, session: zenoh.Session, key: str) -> zenoh.Subscriber:
+        """Subscribe to ``key`` (the processes' markers); the caller keeps the subscriber."""
+        self._sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(self.CAPACITY))
+        return self._sub
 
     def news(self) -> list[bytes]:
         """The markers that came in since the last call."""
-        latest = list(self.latest.items())
-        news = [data for key, data in latest if self._seen.get(key) is not data]
-        self._seen.update(latest)
-        while not self.events.empty():
-            news.append(self.events.get())
+        news: list[bytes] = []
+        if self._sub is not None:
+            while (sample := self._sub.try_recv()) is not None:
+                news.append(sample.payload.to_bytes())
         return news
 
 
