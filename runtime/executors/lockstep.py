@@ -11,6 +11,12 @@ of lookahead; a marker also covers outputs that are not published every step, an
 garbage takes no seq, so nobody waits for a message no reader can decode). Processes pipeline
 across the cores; no tick or acknowledgement goes through the orchestrator.
 
+One thread per process does it all: inputs and markers wait in Zenoh FIFOs, and the stepping
+thread takes them (``ProcessHost.drain``, ``_take_markers``) before each step and while it
+waits, blocked on the inbox of the marker it waits for; no other thread is woken per message,
+which is what lockstep's CPU went to. A stop, or a wait longer than ``NUDGE_S``, wakes it with
+a sample only its own session sees.
+
 Stops agree with ``hil sim``: a marker carries a node's stop request (``stop``), every process
 steps the tick of the request and none the next; ``--duration`` ends every process before the
 same run time (``end_ns`` in ``@clock/info``). A process then marks itself ``done`` and waits
@@ -43,6 +49,15 @@ log = logging.getLogger("hil.lockstep")
 
 WATCH_PERIOD_S = 0.05
 """How often ``hil up`` looks at the processes' progress [s of wall time]."""
+
+MARKER_CAPACITY = 65536
+"""Markers a process's inbox of one other process holds before the transport waits."""
+
+NUDGE_S = 0.5
+"""A stepping thread blocked this long [s of wall time] is woken to look around."""
+
+WAKE = b"@wake"
+"""The attachment of the session-local sample that wakes a blocked stepping thread."""
 
 TAKE_POLL_S = 0.0002
 """How often a process looks again for an input message a marker announced and that is not in
@@ -114,34 +129,32 @@ def watched_nodes(stack: Stack) -> set[str]:
 @dataclass
 class Frontier:
     """What is known of every node's progress, from the markers: stepped-through run time [ns]
-    per node, last announced seq per topic, the earliest stop request and who is done."""
+    per node, last announced seq per topic, the earliest stop request and who is done. One
+    thread folds the markers in: a process's stepping thread, or ``hil up``'s watcher."""
 
     order: dict[str, int]
     through: dict[str, int] = field(default_factory=dict)
     seqs: dict[str, int] = field(default_factory=dict)
     stop: Stop | None = None
     done: set[str] = field(default_factory=set)
-    changed: threading.Condition = field(default_factory=threading.Condition)
 
     def __post_init__(self) -> None:
         self.through = {name: -1 for name in self.order}
 
     def update(self, marker: Marker) -> None:
-        """Fold one marker in (from a transport thread)."""
-        with self.changed:
-            t = marker.t
-            for name in marker.nodes:
-                if name in self.through and t > self.through[name]:
-                    self.through[name] = t
-            for topic, seq in marker.seqs.items():
-                if seq > self.seqs.get(topic, -1):
-                    self.seqs[topic] = seq
-            stop = marker.stop
-            if stop is not None and stop.node in self.order:
-                self.add_stop(Stop(t, self.order[stop.node], stop.node, stop.ok, stop.reason))
-            if marker.done:
-                self.done.update(n for n in marker.nodes if n in self.order)
-            self.changed.notify_all()
+        """Fold one marker in."""
+        t = marker.t
+        for name in marker.nodes:
+            if name in self.through and t > self.through[name]:
+                self.through[name] = t
+        for topic, seq in marker.seqs.items():
+            if seq > self.seqs.get(topic, -1):
+                self.seqs[topic] = seq
+        stop = marker.stop
+        if stop is not None and stop.node in self.order:
+            self.add_stop(Stop(t, self.order[stop.node], stop.node, stop.ok, stop.reason))
+        if marker.done:
+            self.done.update(n for n in marker.nodes if n in self.order)
 
     def add_stop(self, stop: Stop) -> None:
         """Keep the stop ``hil sim`` would keep: the earliest tick, then config order."""
@@ -149,7 +162,7 @@ class Frontier:
             self.stop = stop
 
     def pending(self, needs: dict[str, int]) -> list[str]:
-        """Nodes whose progress has not yet reached ``needs`` (call holding ``changed``)."""
+        """Nodes whose progress has not yet reached ``needs``."""
         return [name for name, need in needs.items() if self.through[name] < need]
 
 
@@ -186,49 +199,84 @@ class Lockstep:
         self._own = keys.progress(host.vehicle, host.name)
         self._pub = transport.reliable_publisher(host.session, self._own)
         process_of = stack.process_of()
-        senders = {process_of[n] for n in self.remote} | set(self.remote)
-        self._subs = [
-            host.session.declare_subscriber(keys.progress(host.vehicle, p), self._on_marker)
-            for p in sorted(senders)
-        ]
+        senders = sorted({process_of[n] for n in self.remote} | set(self.remote))
+        self._inboxes = {
+            key: host.session.declare_subscriber(key, zenoh.handlers.FifoChannel(MARKER_CAPACITY))
+            for key in (keys.progress(host.vehicle, p) for p in senders)
+        }
         """Markers only from the processes of the nodes waited for (a node run alone, by
-        ``hil node NAME``, is a process named after it): a marker names its nodes."""
-        host.on_stop.append(self._wake)
+        ``hil node NAME``, is a process named after it): a marker names its nodes. They wait in
+        FIFOs that the stepping thread drains, blocking on the one it waits for."""
+        self._source = {n: keys.progress(host.vehicle, process_of[n]) for n in self.remote}
+        """The inbox each remote node's markers arrive in (learnt from the markers)."""
+        self._blocked: str | None = None
+        """The inbox the stepping thread is blocked on (``_nudge`` wakes it)."""
+        self._blocked_since = 0.0
+        host.on_stop.append(self._nudge)
 
-    def _on_marker(self, sample: zenoh.Sample) -> None:
-        if str(sample.key_expr) == self._own:
+    def _take_markers(self) -> None:
+        """Fold every marker waiting in the inboxes into the frontier."""
+        for key, sub in self._inboxes.items():
+            while (sample := sub.try_recv()) is not None:
+                self._fold(key, sample)
+
+    def _fold(self, key: str, sample: zenoh.Sample) -> None:
+        extra = sample.attachment
+        if key == self._own or (extra is not None and extra.to_bytes() == WAKE):
             return
         marker = parse_marker(sample.payload.to_bytes())
         if marker is None:
             log.warning("dropped a malformed progress marker on %s", sample.key_expr)
             return
+        for name in marker.nodes:
+            if name in self._source:
+                self._source[name] = key
         self.frontier.update(marker)
 
-    def _wake(self) -> None:
-        with self.frontier.changed:
-            self.frontier.changed.notify_all()
+    def _nudge(self) -> None:
+        """Wake the stepping thread where it is blocked (a sample only this session sees)."""
+        key = self._blocked
+        if key is not None:
+            local = zenoh.Locality.SESSION_LOCAL
+            self.host.session.put(key, b"", attachment=WAKE, allowed_destination=local)
+
+    def _watchdog(self) -> None:
+        """Nudge a stepping thread blocked longer than ``NUDGE_S``: it then takes the input
+        FIFOs (a full one would hold back the marker it waits for) and says what it waits for."""
+        while not self.host.stop.wait(NUDGE_S):
+            if self._blocked is not None and time.monotonic() - self._blocked_since > NUDGE_S:
+                self._nudge()
 
     def _wait(self, t: int) -> bool:
         """Until every other node has stepped through its last step before ``t`` (or a stop
         before ``t`` is known); False when told to stop meanwhile."""
         needs = {n: last_before(t, self.periods[n]) for n in self.remote}
         frontier = self.frontier
+        host = self.host
         warned = False
         started = time.monotonic()
-        with frontier.changed:
-            while True:
-                if self.host.stop.is_set():
-                    return False
-                if frontier.stop is not None and frontier.stop.t_ns < t:
-                    return True
-                late = frontier.pending(needs)
-                if not late:
-                    return True
-                self.host.drain()  # a full FIFO would hold back the markers behind it
-                frontier.changed.wait(0.5)
-                if not warned and time.monotonic() - started > self.step_timeout:
-                    log.error("%s: t = %.3f s: still waiting for %s", self.host.name, t / NS, late)
-                    warned = True
+        while True:
+            self._take_markers()
+            if host.stop.is_set():
+                return False
+            if frontier.stop is not None and frontier.stop.t_ns < t:
+                return True
+            late = frontier.pending(needs)
+            if not late:
+                return True
+            host.drain()  # a full input FIFO would hold back the markers behind it
+            if not warned and time.monotonic() - started > self.step_timeout:
+                log.error("%s: t = %.3f s: still waiting for %s", host.name, t / NS, late)
+                warned = True
+            key = self._source[late[0]]
+            self._blocked_since = time.monotonic()
+            self._blocked = key
+            if host.stop.is_set():
+                self._blocked = None
+                return False
+            sample = self._inboxes[key].recv()
+            self._blocked = None
+            self._fold(key, sample)
 
     def _take(self, binding: Binding, expect: dict[str, int]) -> None:
         """Take the inputs waiting in the FIFOs until ``binding`` holds seq ``expect[topic]`` of
@@ -256,6 +304,8 @@ class Lockstep:
         info = host.info
         end_ns = info.get("end_ns")
         frontier = self.frontier
+        watchdog = threading.Thread(target=self._watchdog, name="lockstep-watchdog", daemon=True)
+        watchdog.start()
         k = 0
         last = -1
         while not host.stop.is_set():
@@ -277,8 +327,7 @@ class Lockstep:
                 request = binding.node.stop_request
                 if request is not None:
                     name = binding.node.name
-                    with frontier.changed:
-                        frontier.add_stop(Stop(t, frontier.order[name], name, *request))
+                    frontier.add_stop(Stop(t, frontier.order[name], name, *request))
             stop = frontier.stop
             if stop is not None and stop.node in self.local and stop.t_ns == t:
                 self._marker(t, stop)
