@@ -4,6 +4,7 @@ ArduSub arm makes ``hil arm`` exit non-zero with ArduSub's text."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -43,9 +44,12 @@ def bridge_up(folder: Path, thrusters: dict) -> tuple[Path, str, subprocess.Pope
 
 
 def hil_arm(path: Path, timeout: float = 20.0) -> subprocess.CompletedProcess:
+    """``hil arm``; the router is up, so its session may take up to ``timeout`` to open (a
+    loaded machine), not the tool's default of a few seconds."""
     return subprocess.run(
         [*hil_argv(), "arm", str(path), "--timeout", str(timeout)],
         capture_output=True, text=True, timeout=timeout + 10, cwd=path.parent,
+        env={**os.environ, "HIL_CONNECT_TIMEOUT": str(timeout)},
     )  # fmt: skip
 
 
