@@ -271,6 +271,22 @@ def _vm_hwm_kb(pid: int) -> int:
     return 0
 
 
+def _switches(pid: int) -> int:
+    """Context switches (voluntary and not) of every live thread of ``pid`` so far."""
+    total = 0
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0
+    for task in tasks:
+        try:
+            text = Path(f"/proc/{pid}/task/{task}/status").read_text()
+        except OSError:
+            continue
+        total += sum(int(line.split()[1]) for line in text.splitlines() if "ctxt_switches" in line)
+    return total
+
+
 def _label(pid: int) -> str:
     """``node NAME`` (or ``node --process NAME``), ``record`` or the command, from
     /proc/<pid>/cmdline."""
@@ -292,7 +308,8 @@ def _label(pid: int) -> str:
 
 
 class ProcSampler:
-    """Samples CPU time and peak RSS (VmHWM) of ``root`` and its children from /proc.
+    """Samples CPU time, context switches and peak RSS (VmHWM) of ``root`` and its children
+    from /proc.
 
     ``start()`` begins a background thread; ``mark()`` opens the measuring window (CPU shares
     are CPU seconds over wall seconds between ``mark()`` and ``stop()``).
@@ -307,6 +324,8 @@ class ProcSampler:
         self.first: dict[int, float] = {}
         self.last: dict[int, float] = {}
         self.hwm: dict[int, int] = {}
+        self.first_switches: dict[int, int] = {}
+        self.last_switches: dict[int, int] = {}
         self.names: dict[int, str] = {}
         self.t_mark = 0.0
         self.t_stop = 0.0
@@ -338,6 +357,9 @@ class ProcSampler:
             if self._marked.is_set():
                 self.first.setdefault(pid, stat[1])
                 self.last[pid] = stat[1]
+                switches = _switches(pid)
+                self.first_switches.setdefault(pid, switches)
+                self.last_switches[pid] = switches
             self.hwm[pid] = max(self.hwm.get(pid, 0), _vm_hwm_kb(pid))
 
     def _loop(self) -> None:
@@ -354,7 +376,8 @@ class ProcSampler:
         self.sample()
 
     def stop(self) -> dict[str, dict[str, float]]:
-        """Per process name: cpu_s, cpu_share (of one core) and peak_rss_mb, over the window."""
+        """Per process name: cpu_s, cpu_share (of one core), switches (context switches of its
+        threads) and peak_rss_mb, over the window."""
         self.sample()
         self.t_stop = time.perf_counter()
         self._stop.set()
@@ -363,8 +386,11 @@ class ProcSampler:
         out: dict[str, dict[str, float]] = {}
         for pid, name in self.names.items():
             cpu = self.last.get(pid, 0.0) - self.first.get(pid, 0.0)
-            row = out.setdefault(name, {"cpu_s": 0.0, "cpu_share": 0.0, "peak_rss_mb": 0.0})
+            row = out.setdefault(
+                name, {"cpu_s": 0.0, "cpu_share": 0.0, "switches": 0, "peak_rss_mb": 0.0}
+            )
             row["cpu_s"] += cpu
+            row["switches"] += self.last_switches.get(pid, 0) - self.first_switches.get(pid, 0)
             row["cpu_share"] += cpu / wall
             row["peak_rss_mb"] = max(row["peak_rss_mb"], self.hwm.get(pid, 0) / 1024)
         return out

@@ -193,6 +193,9 @@ def measure(
             "cpu_ms_per_tick": median(
                 1e3 * c.get(name, {}).get("cpu_s", 0.0) / (duration / 0.02) for c in cpu_rounds
             ),
+            "switches_per_tick": median(
+                c.get(name, {}).get("switches", 0) / (duration / 0.02) for c in cpu_rounds
+            ),
         }
         for name in names
     ]
@@ -201,6 +204,7 @@ def measure(
             "process": "total",
             "cpu_share": sum(c["cpu_share"] for c in cpu),
             "cpu_ms_per_tick": sum(c["cpu_ms_per_tick"] for c in cpu),
+            "switches_per_tick": sum(c["switches_per_tick"] for c in cpu),
         }
     )
     return {
@@ -250,6 +254,7 @@ def render(result: dict[str, Any]) -> str:
         ("process", "lockstep process (groups, recording)"),
         ("cpu_share", "CPU (cores) during the loop"),
         ("cpu_ms_per_tick", "CPU ms per 20 ms tick"),
+        ("switches_per_tick", "context switches per tick"),
     ]
     cpu = table(result["lockstep_cpu"], cpu_cols, 3) if len(result["lockstep_cpu"]) > 1 else ""
     return f"{head}\n{table(result['rows'], cols)}\ntargets: {targets}\n\n{cpu}"
