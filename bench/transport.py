@@ -4,8 +4,10 @@ against bare zenoh-python with the same payload size, measured side by side in o
     python bench/transport.py [--rounds 3] [--pings 3000] [--messages 100000]
                               [--topology router|peer] [--profile DIR] [--json]
 
-Runtime path, per hop: ``Registry.encode`` of a demo.Signal, ``reliable_publisher`` (BLOCK,
-reliable, application/json) ``put`` with the (stamp, seq, origin) attachment, the subscriber
+Runtime path, per hop: the per-type encoder of a demo.Signal (``Registry.encoder``: what a node
+process encodes an output with when no reader in that process takes it, ``Binding.wire_only``),
+``reliable_publisher`` (BLOCK, reliable, application/json) ``put`` with the (stamp, seq, origin)
+attachment, as ``ProcessHost`` puts every output, the subscriber
 callback a node process declares (``process.wire_reader``: ``parse_attachment`` and
 ``Binding.receiver``: the schema check, which yields stamp and seq, and the buffer, where the
 bytes wait to be decoded by the step that reads them; the receiver trims its buffer every 1000
@@ -117,7 +119,7 @@ def ponger(kind: str, topology: str, port: int, ready, done) -> None:  # type: i
         from runtime.codec import attachment, parse_attachment
 
         registry, binding = _runtime_bits("filter")
-        receive, encode = binding.receive, registry.encode
+        receive, encode = binding.receive, registry.encoder("demo.Signal")
 
         def on_ping(sample) -> None:  # type: ignore[no-untyped-def]
             extra = sample.attachment
@@ -126,7 +128,7 @@ def ponger(kind: str, topology: str, port: int, ready, done) -> None:  # type: i
             if message is None:
                 return
             t_ns, seq, origin = header or (0, 0, 0)
-            data = encode("demo.Signal", {"value": message["value"]}, t_ns, seq)
+            data = encode({"value": message["value"]}, t_ns, seq)
             pub.put(data, attachment=attachment(t_ns, seq, origin))
             if seq % 1000 == 0:
                 binding.buffers[PING].latest_before(t_ns + 1)
@@ -156,7 +158,7 @@ def pinger(kind: str, topology: str, port: int, pings: int, ready, out) -> None:
         from runtime.codec import attachment, parse_attachment
 
         registry, binding = _runtime_bits("sink")
-        receive, encode = binding.receive, registry.encode
+        receive, encode = binding.receive, registry.encoder("demo.Signal")
 
         def on_pong(sample) -> None:  # type: ignore[no-untyped-def]
             extra = sample.attachment
@@ -188,7 +190,7 @@ def pinger(kind: str, topology: str, port: int, pings: int, ready, out) -> None:
         t_ns = time.time_ns()
         started = time.perf_counter_ns()
         if registry is not None:
-            data = encode("demo.Signal", {"value": 0.5}, t_ns, i)
+            data = encode({"value": 0.5}, t_ns, i)
             pub.put(data, attachment=attachment(t_ns, i, t_ns))
         else:
             pub.put(bare_payload)
@@ -222,12 +224,10 @@ def sender(kind: str, topology: str, port: int, messages: int, go, out, profile=
     cpu = time.process_time()
     started = time.perf_counter()
     if kind == "runtime":
-        encode, put = registry.encode, pub.put
+        encode, put = registry.encoder("demo.Signal"), pub.put
         for i in range(messages):
             t_ns = time.time_ns()
-            put(
-                encode("demo.Signal", {"value": 0.5}, t_ns, i), attachment=attachment(t_ns, i, t_ns)
-            )
+            put(encode({"value": 0.5}, t_ns, i), attachment=attachment(t_ns, i, t_ns))
     else:
         put = pub.put
         for _ in range(messages):

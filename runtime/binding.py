@@ -29,7 +29,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from runtime import keys
-from runtime.codec import Registry, Reject, decode_checked, encode_plain, private_copy
+from runtime.codec import (
+    CHECK_ERRORS,
+    MAX_PAYLOAD,
+    Registry,
+    Reject,
+    decode_checked,
+    encode_plain,
+    private_copy,
+)
 from runtime.node import NS, Node
 
 BURST_S = 1.0
@@ -178,6 +186,9 @@ class Binding:
         self.out_types = {topic: port.type for topic, port in node.outputs.items()}
         self.seq = {topic: 0 for topic in node.outputs}
         self._checkers: dict[str, Callable[[dict, int, int], dict | None]] = {}
+        self.wire_only: frozenset[str] = frozenset()
+        """Output topics no reader of this process takes (set before the first step): for them
+        ``step_local`` encodes straight, as ``step`` does, with nothing to check for a reader."""
         self.rejects = RejectCounter(node.name)
         self._mutex = threading.Lock()
         self.lock = threading.Condition(self._mutex)
@@ -224,27 +235,42 @@ class Binding:
         checks and counts, but a valid message is kept as its bytes and decoded only if a step
         reads it (``InputBuffer.push_checked``); True when it was kept. KeyError when ``topic``
         is not an input."""
-        check = self.registry.header_checker(self.types[topic])
-        if check is None:
+        type_name = self.types[topic]
+        parts = self.registry.header_parts(type_name)
+        if parts is None:
             receive = self._receivers[topic]
             return lambda data, origin=None: receive(data, origin) is not None
+        strict_check, header = parts
+        decode = self.registry.decoder(type_name)
         buffer = self.buffers[topic]
-        push, push_checked = buffer.push, buffer.push_checked
+        push, push_checked = buffer.push, buffer._keep  # push_checked, one call fewer
         mutex, waiters, notify = self._mutex, self._waiters, self.lock.notify_all
+        acquire, release = mutex.acquire, mutex.release
         rejects = self.rejects
 
         def keep(data: bytes, origin: int | None = None) -> bool:
-            verdict = check(data)
-            kind = verdict.__class__
-            if kind is Reject:
+            # Registry.header_checker in line (this runs for every message from the wire)
+            if len(data) <= MAX_PAYLOAD:
+                try:
+                    sec, nsec, seq = header(strict_check(data))
+                except CHECK_ERRORS:
+                    pass
+                else:
+                    acquire()
+                    try:
+                        push_checked(data, sec * NS + nsec, seq, origin)
+                        if waiters:
+                            notify()
+                    finally:
+                        release()
+                    return True
+            verdict = decode(data)
+            if verdict.__class__ is Reject:
                 with mutex:
                     rejects.add(topic, verdict)  # type: ignore[arg-type]
                 return False
-            with mutex:
-                if kind is tuple:
-                    push_checked(data, verdict[0], verdict[1], origin)  # type: ignore[index]
-                else:  # only the reference accepted it: keep what it decoded
-                    push(verdict, origin)  # type: ignore[arg-type]
+            with mutex:  # only the reference accepted it: keep what it decoded
+                push(verdict, origin)  # type: ignore[arg-type]
                 if waiters:
                     notify()
             return True
@@ -341,7 +367,9 @@ class Binding:
         return type_name
 
     def _checker(self, topic: str) -> Callable[[dict, int, int], dict | None]:
-        check = self._checkers[topic] = self.registry.checker(self._out_type(topic))
+        type_name = self._out_type(topic)
+        check = _unchecked if topic in self.wire_only else self.registry.checker(type_name)
+        self._checkers[topic] = check
         return check
 
     def _encode(self, outputs: dict[str, dict | Raw], t_abs: int) -> list[Outgoing]:
@@ -361,8 +389,9 @@ class Binding:
         return encoded
 
     def _check(self, outputs: dict[str, dict | Raw], t_abs: int) -> list[Local]:
-        """Outputs as ``Local``: what fails the fast check takes the encoding path, so a
-        non-finite value is counted here and a schema mismatch is bytes the readers reject."""
+        """Outputs as ``Local``: what fails the fast check (and every ``wire_only`` output)
+        takes the encoding path, so a non-finite value is counted here and a schema mismatch is
+        bytes the readers reject."""
         local: list[Local] = []
         if not outputs:
             return local
@@ -376,9 +405,8 @@ class Binding:
                 continue
             message = check(payload, t_abs, seq)
             if message is None:
-                type_name = self.out_types[topic]
                 try:
-                    message = self.registry.encode(type_name, payload, t_abs, seq)
+                    message = self.registry.encode(self.out_types[topic], payload, t_abs, seq)
                 except ValueError as error:
                     self.rejects.add(f"out:{topic}", Reject("nonfinite", str(error)))
                     continue
@@ -444,6 +472,11 @@ class Binding:
         if message is None:
             message = self.registry.encode("hil.NodeStats", payload, t_abs, seq)
         return self.stats_topic, message, seq
+
+
+def _unchecked(payload: dict, t_abs: int, seq: int) -> None:
+    """The check of a ``wire_only`` output: none, so it is encoded (``Binding._check``)."""
+    return None
 
 
 def deliver_encoded(

@@ -128,6 +128,8 @@ _FAST_ERRORS = (
     OverflowError,
     RecursionError,
 )
+CHECK_ERRORS = _FAST_ERRORS
+"""What the fast checks (msgspec) raise on a payload they refuse."""
 
 
 def encode_plain(message: dict) -> bytes:
@@ -147,6 +149,7 @@ class Registry:
         self.types: dict[str, MessageType] = {}
         self._decoders: dict[str, Callable[[bytes], dict | Reject]] = {}
         self._checkers: dict[str, Callable[[dict, int, int], dict | None]] = {}
+        self._encoders: dict[str, Callable[[dict, int, int], bytes]] = {}
         for folder in [builtin_schema_dir(), *folders]:
             self.load_folder(Path(folder))
 
@@ -174,6 +177,7 @@ class Registry:
         self.types[name] = kind
         self._decoders.pop(name, None)
         self._checkers.pop(name, None)
+        self._encoders.pop(name, None)
         return kind
 
     def get(self, name: str) -> MessageType:
@@ -225,20 +229,44 @@ class Registry:
     def encode(self, type_name: str, payload: dict, t_ns: int, seq: int) -> bytes:
         """JSON bytes of ``payload`` with ``stamp`` and ``seq`` first (for types with an envelope);
         NaN/inf raise ValueError. A message that fails its schema is still encoded (the
-        readers' decoders reject and count it).
+        readers' decoders reject and count it)."""
+        encode = self._encoders.get(type_name) or self.encoder(type_name)
+        return encode(payload, t_ns, seq)
+
+    def encoder(self, type_name: str) -> Callable[[dict, int, int], bytes]:
+        """``encode`` bound to one type (built once per type): what a publisher calls per message.
 
         msgspec writes NaN and inf as ``null``, and no schema admits a null: bytes without one
         held neither and are final; the others (a null, or a string holding the word) take the
-        reference encoder, which raises on NaN/inf."""
-        message = self.message(self.types[type_name], payload, t_ns, seq)
-        try:
-            data = _fast_encode(message)
-        except _FAST_ERRORS:
-            pass
-        else:
-            if b"null" not in data:
-                return data
-        return json.dumps(message, separators=(",", ":"), allow_nan=False, default=_plain).encode()
+        reference encoder, which raises on NaN/inf. The envelope is built in line, as
+        ``message`` builds it."""
+        encode = self._encoders.get(type_name)
+        if encode is not None:
+            return encode
+        kind = self.types[type_name]
+        envelope = kind.envelope
+
+        def encode(payload: dict, t_ns: int, seq: int) -> bytes:
+            if envelope:
+                stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+                message = {"stamp": stamp, "seq": seq, **payload}
+                if len(message) != len(payload) + 2:  # the payload had its own: ours win
+                    message["stamp"], message["seq"] = stamp, seq
+            else:
+                message = payload
+            try:
+                data = _fast_encode(message)
+            except _FAST_ERRORS:
+                pass
+            else:
+                if data.find(b"null") < 0:  # find: ``in`` first tries the needle as an int
+                    return data
+            return json.dumps(
+                message, separators=(",", ":"), allow_nan=False, default=_plain
+            ).encode()
+
+        self._encoders[type_name] = encode
+        return encode
 
     def decode(self, type_name: str, data: bytes) -> dict | Reject:
         """The validated message, or a Reject saying why not."""
@@ -276,13 +304,10 @@ class Registry:
         (``decode_checked``): ``decode``'s verdict on a payload, without building it when the
         strict check passes: (stamp [ns], seq) then, else what ``decode`` returns (the message
         or the Reject). None when the type's check cannot give the stamp and seq."""
-        kind = self.types.get(type_name)
-        if kind is None or kind.strict_check is None:
+        parts = self.header_parts(type_name)
+        if parts is None:
             return None
-        header = _header_getter(kind.strict)
-        if header is None:
-            return None
-        strict_check = kind.strict_check
+        strict_check, header = parts
         decode = self.decoder(type_name)
 
         def check(data: bytes) -> tuple | dict | Reject:
@@ -295,6 +320,22 @@ class Registry:
             return decode(data)
 
         return check
+
+    def header_parts(
+        self, type_name: str
+    ) -> tuple[Callable[[bytes], Any], Callable[[Any], tuple[int, int, int]]] | None:
+        """(strict check, header getter): ``header_checker``'s fast path as two C calls, for a
+        reader that runs it in line (``Binding.receiver``): ``header(strict_check(data))`` is
+        (stamp.sec, stamp.nsec, seq) of a payload of at most ``MAX_PAYLOAD`` bytes that passes,
+        and raises one of ``CHECK_ERRORS`` otherwise (then ``decode`` has the verdict). None when
+        ``header_checker`` is None."""
+        kind = self.types.get(type_name)
+        if kind is None or kind.strict_check is None:
+            return None
+        header = _header_getter(kind.strict)
+        if header is None:
+            return None
+        return kind.strict_check, header
 
     def _decode_reference(self, kind: MessageType, data: bytes) -> dict | Reject:
         """The reference decoder: what it accepts is valid, what it rejects it names."""
@@ -355,15 +396,17 @@ ATTACHMENT = struct.Struct("<QQQ")
 attachment: Callable[[int, int, int], bytes] = ATTACHMENT.pack
 """``attachment(stamp_ns, seq, origin_ns)``: the attachment bytes of one message."""
 
-_unpack_attachment = ATTACHMENT.unpack
-_ATTACHMENT_SIZE = ATTACHMENT.size
+unpack_attachment: Callable[[bytes], tuple[int, int, int]] = ATTACHMENT.unpack
+"""(stamp [ns], seq, origin [ns]) of attachment bytes of exactly ``ATTACHMENT_SIZE`` bytes."""
+
+ATTACHMENT_SIZE = ATTACHMENT.size
 
 
 def parse_attachment(data: bytes | None) -> tuple[int, int, int] | None:
     """(stamp [ns], seq, origin [ns]) from an attachment, or None when absent or malformed."""
-    if data is None or len(data) != _ATTACHMENT_SIZE:
+    if data is None or len(data) != ATTACHMENT_SIZE:
         return None
-    return _unpack_attachment(data)
+    return unpack_attachment(data)
 
 
 def peek_header(data: bytes) -> tuple[int, int] | None:

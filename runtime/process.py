@@ -23,7 +23,13 @@ import zenoh
 
 from runtime import keys, transport
 from runtime.binding import Binding, Local, deliver, deliver_encoded
-from runtime.codec import Registry, attachment, parse_attachment
+from runtime.codec import (
+    ATTACHMENT_SIZE,
+    Registry,
+    attachment,
+    parse_attachment,
+    unpack_attachment,
+)
 from runtime.config import Stack
 from runtime.node import NS
 
@@ -55,8 +61,12 @@ def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], 
 
         def one(sample: zenoh.Sample) -> None:
             extra = sample.attachment
-            header = parse_attachment(extra.to_bytes() if extra is not None else None)
-            receive(sample.payload.to_bytes(), header[2] if header else None)
+            origin = None
+            if extra is not None:  # parse_attachment in line: this runs for every message
+                extra = extra.to_bytes()
+                if len(extra) == ATTACHMENT_SIZE:
+                    origin = unpack_attachment(extra)[2]
+            receive(sample.payload.to_bytes(), origin)
 
         return one
 
@@ -98,6 +108,8 @@ class ProcessHost:
                 side = self.local_readers if topic in local_outputs else remote_inputs
                 side.setdefault(topic, []).append(binding)
         self.remote_inputs = remote_inputs
+        for binding in self.bindings:
+            binding.wire_only = frozenset(set(binding.node.outputs) - set(self.local_readers))
         self._subscribers = [
             session.declare_subscriber(keys.data(self.vehicle, topic), wire_reader(topic, rs))
             for topic, rs in remote_inputs.items()
