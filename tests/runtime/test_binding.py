@@ -14,7 +14,7 @@ import pytest
 
 from runtime import binding as binding_mod
 from runtime.binding import Binding, InputBuffer, RejectCounter
-from runtime.codec import Registry, Reject, stamp_of
+from runtime.codec import Registry, Reject, encode_plain, stamp_of
 from runtime.config import from_dict
 
 MS = 1_000_000
@@ -152,6 +152,29 @@ def test_non_finite_output_is_dropped_without_using_a_seq(demo_stack, registry):
     assert json.loads(source.step(20 * MS)[0][1])["seq"] == 0
 
 
+def test_a_wire_only_output_is_encoded_straight_with_the_same_bytes_and_rejects(
+    demo_stack, registry
+):
+    checked = Binding(demo_stack.build("source"), registry, 5_000, "lockstep")
+    straight = Binding(demo_stack.build("source"), registry, 5_000, "lockstep")
+    straight.wire_only = frozenset({"signal/raw"})
+    outputs = [{"value": 0.25}, {"value": math.nan}, {"value": "high"}, {"value": -1.5}]
+    for binding in (checked, straight):
+        binding.node.step = lambda t, inputs: {"signal/raw": outputs[round(t / 0.02)]}
+    kinds = []
+    for k in range(len(outputs)):
+        a, b = checked.step_local(k * 20 * MS), straight.step_local(k * 20 * MS)
+        assert [(t, s) for t, _, s in a] == [(t, s) for t, _, s in b]
+        for (_, mine, _), (_, theirs, _) in zip(a, b, strict=True):
+            kinds.append((type(mine), type(theirs)))
+            plain = mine if isinstance(mine, bytes) else encode_plain(mine)
+            assert theirs == plain, "the bytes on the wire are the same"
+    assert kinds == [(dict, bytes), (bytes, bytes), (dict, bytes)], "NaN: no message, no seq"
+    assert straight.rejects.counts == checked.rejects.counts
+    assert straight.rejects.counts == {("out:signal/raw", "nonfinite"): 1}
+    assert straight.last_seqs() == checked.last_seqs() == {"signal/raw": 2}
+
+
 def test_an_undeclared_output_is_an_error(demo_stack, registry):
     source = Binding(demo_stack.build("source"), registry, 0, "inprocess")
     source.node.step = lambda t, inputs: {"signal/other": {"value": 1.0}}
@@ -242,3 +265,25 @@ def test_the_wire_receiver_keeps_bytes_and_agrees_with_receive(demo_stack, regis
     assert type(kept[0][1]) is bytes, "the superseded first message was never decoded"
     with pytest.raises(KeyError):
         lazy.receiver("not/an/input")
+
+
+def test_the_wire_receiver_keeps_what_only_the_reference_accepts_and_refuses_oversize(
+    demo_stack, registry
+):
+    from runtime.codec import MAX_PAYLOAD
+
+    lazy = Binding(demo_stack.build("filter"), registry, 0, "realtime")
+    keep = lazy.receiver("signal/raw")
+    open_stamp = b'{"stamp":{"sec":0,"nsec":5,"junk":1},"seq":4,"value":0.5}'
+    assert keep(open_stamp, 3) is True, "the strict check refuses it, the reference accepts it"
+    buffer = lazy.buffers["signal/raw"]
+    assert [type(entry[1]) for entry in buffer._queue] == [dict], "kept decoded"
+    assert buffer.last_seq == 4
+    assert buffer.latest_before(6)["stamp"] == {"sec": 0, "nsec": 5, "junk": 1}
+    assert buffer.origin == 3
+    big = registry.encode("demo.Signal", {"value": 1.0}, 10, 5)
+    big = big[:-1] + b" " * (MAX_PAYLOAD - len(big) + 1) + b"}"
+    assert len(big) == MAX_PAYLOAD + 1 and registry.types["demo.Signal"].strict_check(big)
+    assert keep(big) is False
+    assert lazy.rejects.counts == {("signal/raw", "oversize"): 1}
+    assert buffer.last_seq == 4

@@ -335,3 +335,20 @@ def test_encoding_a_null_or_the_word_in_a_string_still_encodes(registry):
     assert registry.decode("demo.Signal", data).reason == "schema"
     text = registry.encode("demo.Signal", {"value": 1.0, "note": "nullable"}, 0, 0)
     assert json.loads(text)["note"] == "nullable"
+
+
+def test_the_per_type_encoder_is_what_encode_gives(registry):
+    encode = registry.encoder("demo.Signal")
+    assert registry.encoder("demo.Signal") is encode, "built once per type"
+    for payload in ({"value": 0.5}, {"value": 1.0, "note": "nullable"}, {"value": None}, {}):
+        assert encode(payload, 1_797_224_252_854_209_684, 7) == registry.encode(
+            "demo.Signal", payload, 1_797_224_252_854_209_684, 7
+        )
+    own = encode({"stamp": {"sec": 9, "nsec": 9}, "seq": 99, "value": 2.0}, NS + 5, 3)
+    assert list(json.loads(own)) == ["stamp", "seq", "value"]
+    assert peek_header(own) == (NS + 5, 3), "the runtime's stamp and seq win"
+    for bad in (math.nan, math.inf):
+        with pytest.raises(ValueError):
+            encode({"value": bad}, 0, 0)
+    with pytest.raises(KeyError):
+        registry.encoder("no.SuchType")
