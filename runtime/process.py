@@ -23,7 +23,13 @@ import zenoh
 
 from runtime import keys, transport
 from runtime.binding import Binding, Local, deliver
-from runtime.codec import Registry, attachment, parse_attachment
+from runtime.codec import (
+    ATTACHMENT_SIZE,
+    Registry,
+    attachment,
+    parse_attachment,
+    unpack_attachment,
+)
 from runtime.config import Stack
 from runtime.node import NS
 
@@ -60,8 +66,12 @@ def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], 
 
         def one(sample: zenoh.Sample) -> None:
             extra = sample.attachment
-            header = parse_attachment(extra.to_bytes() if extra is not None else None)
-            receive(sample.payload.to_bytes(), header[2] if header else None)
+            origin = None
+            if extra is not None:  # parse_attachment in line: this runs for every message
+                extra = extra.to_bytes()
+                if len(extra) == ATTACHMENT_SIZE:
+                    origin = unpack_attachment(extra)[2]
+            receive(sample.payload.to_bytes(), origin)
 
         return one
 
@@ -105,6 +115,8 @@ class ProcessHost:
                 side = self.local_readers if topic in local_outputs else remote_inputs
                 side.setdefault(topic, []).append(binding)
         self.remote_inputs = remote_inputs
+        for binding in self.bindings:
+            binding.wire_only = frozenset(set(binding.node.outputs) - set(self.local_readers))
         self._inboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
         """Lockstep: each input's FIFO and what takes a message from it (see ``drain``)."""
         self._subscribers: list[zenoh.Subscriber] = []
