@@ -8,6 +8,7 @@ next to it.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Mapping
 from itertools import pairwise
 from pathlib import Path
@@ -17,20 +18,39 @@ import msgspec
 from mcap.exceptions import McapError
 
 from nodes.common import current, wrap
+from runtime.codec import Registry, Reject
 from runtime.mcap_log import read_messages
 
 NS = 1_000_000_000
 TOPICS = ("truth/state", "nav/current", "mission/status", "thrusters/state")
 
 
-def read_topics(path: Path, topics: tuple[str, ...] = TOPICS) -> dict[str, list[dict]]:
+def read_topics(
+    path: Path, topics: tuple[str, ...] = TOPICS, left_out: Counter | None = None
+) -> dict[str, list[dict]]:
     """Decoded messages of ``topics``, each topic in the order it was recorded (its log order);
-    a file cut short yields what it holds."""
+    a file cut short yields what it holds. A message that fails the schema its channel names (a
+    tool's or an intruder's garbage, which the recorder keeps as it came) is left out, counted
+    per topic in ``left_out``."""
     out: dict[str, list[dict]] = {t: [] for t in topics}
-    decode = msgspec.json.Decoder().decode
+    registry = Registry()
+    decoders = {}
+    plain = msgspec.json.Decoder().decode
     try:
         for message in read_messages(path, topics):
-            out[message.topic].append(decode(message.data))
+            decode = decoders.get(message.type)
+            if decode is None:
+                known = message.type in registry.types
+                decode = decoders[message.type] = registry.decoder(message.type) if known else plain
+            try:
+                value = decode(message.data)
+            except msgspec.DecodeError:
+                value = Reject("malformed", "")
+            if isinstance(value, Reject) or not isinstance(value, dict):
+                if left_out is not None:
+                    left_out[message.topic] += 1
+                continue
+            out[message.topic].append(value)
     except (McapError, EOFError, ValueError):
         pass  # a file cut short by a crash: keep what was read
     return out
@@ -48,7 +68,8 @@ def mission_figures(stack: Mapping[str, Any], path: Path) -> dict[str, Any]:
     )
     if supervisor is None:
         return {}
-    data = read_topics(Path(path))
+    left_out: Counter = Counter()
+    data = read_topics(Path(path), left_out=left_out)
     truth = data["truth/state"]
     if not truth:
         return {"error": "no truth/state in the log"}
@@ -98,6 +119,8 @@ def mission_figures(stack: Mapping[str, Any], path: Path) -> dict[str, Any]:
             1 for a, b in pairwise(status) if b["state"] == "failsafe" and a["state"] != "failsafe"
         )
         figures["supervisor_reached"] = status[-1]["reached"]
+    if left_out:
+        figures["left_out"] = dict(sorted(left_out.items()))
     return figures
 
 
@@ -135,4 +158,7 @@ def summary_lines(figures: Mapping[str, Any]) -> list[str]:
             f"failsafe events {figures['failsafe_events']}, "
             f"saturated {figures.get('saturation_time_s', 0.0):.1f} s"
         )
+    if "left_out" in figures:
+        counts = ", ".join(f"{topic} {n}" for topic, n in figures["left_out"].items())
+        out.append(f"left out of these figures, failing their schema: {counts}")
     return out

@@ -108,6 +108,8 @@ class Recorded(NamedTuple):
     log_time: int
     publish_time: int
     data: bytes
+    type: str = ""
+    """The message type the recorder named on the channel ("" when it named none)."""
 
 
 def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator[Recorded]:
@@ -119,10 +121,12 @@ def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator
     the indexes are skipped, not parsed. A file cut short yields what it holds, then raises
     (``EndOfFile``, a ``McapError``; a record that does not parse, ``ValueError``)."""
     want = None if topics is None else set(topics)
-    channels: dict[int, str | None] = {}
+    channels: dict[int, tuple[str, str] | None] = {}
+    """Channel id -> (topic, type) of a wanted channel, None for the others."""
 
     def channel(record: Channel) -> None:
-        channels[record.id] = record.topic if want is None or record.topic in want else None
+        wanted = want is None or record.topic in want
+        channels[record.id] = (record.topic, record.metadata.get("type", "")) if wanted else None
 
     with open(path, "rb") as stream:
         if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
@@ -149,9 +153,12 @@ def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator
                     channel(Channel.read(ReadDataStream(BytesIO(body))))
                 else:
                     channel_id, sequence, log_time, publish_time = _MESSAGE_FIELDS.unpack_from(body)
-                    topic = channels.get(channel_id)
-                    if topic is not None:
-                        yield Recorded(topic, sequence, log_time, publish_time, body[22:])
+                    found = channels.get(channel_id)
+                    if found is not None:
+                        topic, type_name = found
+                        yield Recorded(
+                            topic, sequence, log_time, publish_time, body[22:], type_name
+                        )
         except struct.error as error:
             raise ValueError(f"{path}: a record does not parse (cut short?): {error}") from None
 
@@ -164,7 +171,9 @@ _MESSAGE_FIELDS = struct.Struct("<HIQQ")
 
 
 def _chunk_messages(
-    data: bytes, channels: dict[int, str | None], channel: Callable[[Channel], None]
+    data: bytes,
+    channels: dict[int, tuple[str, str] | None],
+    channel: Callable[[Channel], None],
 ) -> Iterator[Recorded]:
     """The wanted messages of one chunk's records (``read_messages``)."""
     head, record_head = _MESSAGE.unpack_from, _RECORD.unpack_from
@@ -173,11 +182,11 @@ def _chunk_messages(
         opcode, length = record_head(data, pos)
         if opcode == Opcode.MESSAGE:
             _, _, channel_id, sequence, log_time, publish_time = head(data, pos)
-            topic = channels.get(channel_id)
-            if topic is not None:
-                yield Recorded(
-                    topic, sequence, log_time, publish_time, data[pos + 31 : pos + 9 + length]
-                )
+            found = channels.get(channel_id)
+            if found is not None:
+                topic, type_name = found
+                payload = data[pos + 31 : pos + 9 + length]
+                yield Recorded(topic, sequence, log_time, publish_time, payload, type_name)
         elif opcode == Opcode.CHANNEL:
             channel(Channel.read(ReadDataStream(BytesIO(data[pos + 9 : pos + 9 + length]))))
         pos += 9 + length

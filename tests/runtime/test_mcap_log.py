@@ -159,7 +159,8 @@ def mcap_messages(path, topics=None) -> list[tuple]:
 @pytest.mark.parametrize("topics", [None, ["signal/filtered", "stats/sink"], ["no/such/topic"]])
 def test_read_messages_gives_what_mcaps_reader_gives(demo_run, topics):
     expected = mcap_messages(demo_run, topics)
-    assert [tuple(m) for m in read_messages(demo_run, topics)] == expected
+    assert [tuple(m)[:5] for m in read_messages(demo_run, topics)] == expected
+    assert {m.type for m in read_messages(demo_run, ["signal/filtered"])} == {"demo.Signal"}
     assert topics == ["no/such/topic"] or len(expected) > 100
 
 
