@@ -238,6 +238,24 @@ def assert_same_stream(a: Recording, b: Recording) -> None:
         assert times[0] == times[1], f"{topic}: seqs or times differ"
 
 
+def assert_topics_hold_their_types(rec: Recording) -> None:
+    """Every message on every channel that names a type passes that type's schema: no payload
+    was recorded under another topic's key (a run with no foreign messages)."""
+    from runtime.codec import Registry, Reject
+
+    registry = Registry()
+    for topic, channel in rec.channels.items():
+        type_name = channel.metadata.get("type", "")
+        if type_name not in registry.types:
+            continue
+        bad = [
+            m for m in rec.messages[topic] if isinstance(registry.decode(type_name, m.data), Reject)
+        ]
+        assert not bad, (
+            f"{topic} ({type_name}): {len(bad)} messages fail it, e.g. {bad[0].data[:80]!r}"
+        )
+
+
 def read_mcap(path: Path) -> Recording:
     """Read every message, channel, schema, metadata record and chunk index of ``path``."""
     rec = Recording(Path(path))

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from hil_testkit import REPO, hil_argv, read_mcap
+from hil_testkit import REPO, assert_topics_hold_their_types, hil_argv, read_mcap
 
 from runtime import transport
 from runtime.executors import EXIT_OK, EXIT_RUNTIME
@@ -234,6 +234,8 @@ def test_cut_link_failsafe_then_resume(pair, tmp_path):
 
     prim = read_mcap(primary_mcap)
     sat = read_mcap(satellite_mcap)
+    for recording in (prim, sat):
+        assert_topics_hold_their_types(recording)
     epoch = int(prim.metadata["run"]["epoch_ns"])
     assert int(sat.metadata["run"]["epoch_ns"]) == epoch  # one run, one clock
     t_cut, t_restore = (cut_ns - epoch) / 1e9, (restore_ns - epoch) / 1e9
@@ -326,6 +328,8 @@ def test_a_link_never_restored_hangs_nothing(pair, tmp_path):
     print(f"\nsatellite exited {satellite_after_s:.1f} s after a cut that never healed")
     prim = read_mcap(primary_mcap)
     sat = read_mcap(satellite_mcap)
+    for recording in (prim, sat):
+        assert_topics_hold_their_types(recording)
     epoch = int(prim.metadata["run"]["epoch_ns"])
     states = [run_time(m, epoch) for m in prim.decoded("thrusters/state")]
     assert max(states) > duration - 0.5  # the vehicle side ran to the end on its own
