@@ -123,8 +123,8 @@ class InputBuffer:
 
     Each message keeps its ``origin``: the stamp of the freshest sensor sample behind it, so
     that a node can tell how old the data behind its outputs is. A message from the wire may
-    be kept as its checked bytes (``push_checked``) and is decoded when first read: one that a
-    newer message supersedes before any step reads it is never built.
+    be kept as its checked bytes (``keep``) and is decoded when first read: one that a newer
+    message supersedes before any step reads it is never built.
     """
 
     def __init__(self) -> None:
@@ -138,14 +138,12 @@ class InputBuffer:
         if stamp is None:
             stamp = message["stamp"]
             stamp = stamp["sec"] * NS + stamp["nsec"]
-        self._keep(message, stamp, message["seq"], origin)
+        self.keep(message, stamp, message["seq"], origin)
 
-    def push_checked(self, data: bytes, stamp: int, seq: int, origin: int | None = None) -> None:
-        """Keep bytes a ``Registry.header_checker`` accepted with this ``stamp`` [ns] and
-        ``seq``; they are decoded (``decode_checked``) when ``latest_before`` first returns them."""
-        self._keep(data, stamp, seq, origin)
-
-    def _keep(self, message: dict | bytes, stamp: int, seq: int, origin: int | None) -> None:
+    def keep(self, message: dict | bytes, stamp: int, seq: int, origin: int | None = None) -> None:
+        """Keep ``message`` with this ``stamp`` [ns] and ``seq``: a plain message, or bytes a
+        strict check accepted (``Registry.header_parts``), decoded (``decode_checked``) when
+        ``latest_before`` first returns them."""
         entry = (stamp, message, stamp if origin is None else origin)
         queue = self._queue
         if not queue or stamp >= queue[-1][0]:
@@ -233,7 +231,7 @@ class Binding:
     def receiver(self, topic: str) -> Callable[[bytes, int | None], bool]:
         """What a transport callback calls per message of the input ``topic``: ``receive``'s
         checks and counts, but a valid message is kept as its bytes and decoded only if a step
-        reads it (``InputBuffer.push_checked``); True when it was kept. KeyError when ``topic``
+        reads it (``InputBuffer.keep``); True when it was kept. KeyError when ``topic``
         is not an input."""
         type_name = self.types[topic]
         parts = self.registry.header_parts(type_name)
@@ -243,7 +241,7 @@ class Binding:
         strict_check, header = parts
         decode = self.registry.decoder(type_name)
         buffer = self.buffers[topic]
-        push, push_checked = buffer.push, buffer._keep  # push_checked, one call fewer
+        push, keep_checked = buffer.push, buffer.keep
         mutex, waiters, notify = self._mutex, self._waiters, self.lock.notify_all
         acquire, release = mutex.acquire, mutex.release
         rejects = self.rejects
@@ -258,7 +256,7 @@ class Binding:
                 else:
                     acquire()
                     try:
-                        push_checked(data, sec * NS + nsec, seq, origin)
+                        keep_checked(data, sec * NS + nsec, seq, origin)
                         if waiters:
                             notify()
                     finally:

@@ -39,7 +39,7 @@ INFO_POLL_S = 0.05
 
 INBOX_CAPACITY = 65536
 """Lockstep: messages an input's FIFO holds before the transport waits for the process to take
-them (it takes them before each step and whenever it wakes while waiting)."""
+them (it takes them before each tick's steps and whenever it wakes while waiting)."""
 
 
 def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeout: float) -> dict:
@@ -155,15 +155,12 @@ class ProcessHost:
             for b in self.bindings
         ]
 
-    def drain(self) -> int:
+    def drain(self) -> None:
         """Lockstep: take every input message waiting in the FIFOs into the readers' buffers,
-        in this thread (no thread is woken per message); how many were taken."""
-        taken = 0
+        in this thread (no thread is woken per message)."""
         for sub, take in self._inboxes:
             while (sample := sub.try_recv()) is not None:
                 take(sample)
-                taken += 1
-        return taken
 
     def _on_stop(self, sample: zenoh.Sample) -> None:
         self.halt()

@@ -12,8 +12,8 @@ garbage takes no seq, so nobody waits for a message no reader can decode). Proce
 across the cores; no tick or acknowledgement goes through the orchestrator.
 
 One thread per process does it all: inputs and markers wait in Zenoh FIFOs, and the stepping
-thread takes them (``ProcessHost.drain``, ``_take_markers``) before each step and while it
-waits, blocked on the inbox of the marker it waits for; no other thread is woken per message,
+thread takes them (``ProcessHost.drain``, ``_take_markers``) before each tick's steps and while
+it waits, blocked on the inbox of the marker it waits for; no other thread is woken per message,
 which is what lockstep's CPU went to. A stop, or a wait longer than ``NUDGE_S``, wakes it with
 a sample only its own session sees.
 
@@ -279,18 +279,16 @@ class Lockstep:
             self._fold(key, sample)
 
     def _take(self, binding: Binding, expect: dict[str, int]) -> None:
-        """Take the inputs waiting in the FIFOs until ``binding`` holds seq ``expect[topic]`` of
-        each topic (a marker follows its messages on the link, so one pass is the rule; else
-        poll, up to ``step_timeout``, then step with what there is)."""
+        """Until ``binding`` holds seq ``expect[topic]`` of each topic, take the inputs waiting
+        in the FIFOs (the tick's one drain is the rule, since a marker follows its messages on
+        the link; else poll, up to ``step_timeout``, then step with what there is)."""
         host, buffers = self.host, binding.buffers
         deadline = time.monotonic() + self.step_timeout
-        while True:
-            host.drain()
-            if all(buffers[t].last_seq >= seq for t, seq in expect.items()):
-                return
+        while not all(buffers[t].last_seq >= seq for t, seq in expect.items()):
             if host.stop.is_set() or time.monotonic() > deadline:
                 return
             time.sleep(TAKE_POLL_S)
+            host.drain()
 
     def _marker(self, t: int, stop: Stop | None, done: bool = False) -> None:
         seqs = self.host.last_seqs()
@@ -320,6 +318,7 @@ class Lockstep:
                 break
             if frontier.stop is not None and frontier.stop.t_ns < t:
                 break
+            host.drain()  # once a tick: the steps of a tick deliver to each other in process
             for binding in due:
                 expect = {t: frontier.seqs.get(t, -1) for t in self.inputs[binding.node.name]}
                 self._take(binding, expect)
