@@ -212,6 +212,10 @@ class Lockstep:
         self._blocked: str | None = None
         """The inbox the stepping thread is blocked on (``_nudge`` wakes it)."""
         self._blocked_since = 0.0
+        self._nudging = threading.Lock()
+        self._ended = False
+        """Set under ``_nudging`` when the loop is over: no nudge may then touch the session,
+        which is being closed (Zenoh refuses to close a session another thread is using)."""
         host.on_stop.append(self._nudge)
 
     def _take_markers(self) -> None:
@@ -235,15 +239,16 @@ class Lockstep:
 
     def _nudge(self) -> None:
         """Wake the stepping thread where it is blocked (a sample only this session sees)."""
-        key = self._blocked
-        if key is not None:
-            local = zenoh.Locality.SESSION_LOCAL
-            self.host.session.put(key, b"", attachment=WAKE, allowed_destination=local)
+        with self._nudging:
+            key = self._blocked
+            if key is not None and not self._ended:
+                local = zenoh.Locality.SESSION_LOCAL
+                self.host.session.put(key, b"", attachment=WAKE, allowed_destination=local)
 
     def _watchdog(self) -> None:
         """Nudge a stepping thread blocked longer than ``NUDGE_S``: it then takes the input
         FIFOs (a full one would hold back the marker it waits for) and says what it waits for."""
-        while not self.host.stop.wait(NUDGE_S):
+        while not self.host.stop.wait(NUDGE_S) and not self._ended:
             if self._blocked is not None and time.monotonic() - self._blocked_since > NUDGE_S:
                 self._nudge()
 
@@ -298,12 +303,20 @@ class Lockstep:
 
     def run(self) -> int:
         """Step every tick this process is due at, in config order, until the run ends."""
-        host = self.host
-        info = host.info
-        end_ns = info.get("end_ns")
-        frontier = self.frontier
         watchdog = threading.Thread(target=self._watchdog, name="lockstep-watchdog", daemon=True)
         watchdog.start()
+        try:
+            self._steps()
+            self.host.final_ack()
+        finally:
+            with self._nudging:
+                self._ended = True
+        return EXIT_OK
+
+    def _steps(self) -> None:
+        host = self.host
+        end_ns = host.info.get("end_ns")
+        frontier = self.frontier
         k = 0
         last = -1
         while not host.stop.is_set():
@@ -337,8 +350,6 @@ class Lockstep:
             own = frontier.stop if frontier.stop and frontier.stop.node in self.local else None
             self._marker(last, own, done=True)
             host.stop.wait()
-        host.final_ack()
-        return EXIT_OK
 
 
 def run(host: ProcessHost) -> int:
