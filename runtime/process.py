@@ -38,8 +38,9 @@ log = logging.getLogger("hil.node")
 INFO_POLL_S = 0.05
 
 INBOX_CAPACITY = 65536
-"""Lockstep: messages an input's FIFO holds before the transport waits for the process to take
-them (it takes them before each tick's steps and whenever it wakes while waiting)."""
+"""Messages an input's FIFO holds before the transport waits for the process to take them (the
+stepping thread takes them before its steps, and in lockstep whenever it wakes while waiting):
+at 50 Hz, over 20 minutes of a stalled process."""
 
 
 def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeout: float) -> dict:
@@ -118,21 +119,16 @@ class ProcessHost:
         for binding in self.bindings:
             binding.wire_only = frozenset(set(binding.node.outputs) - set(self.local_readers))
         self._inboxes: list[tuple[zenoh.Subscriber, Callable[[zenoh.Sample], None]]] = []
-        """Lockstep: each input's FIFO and what takes a message from it (see ``drain``)."""
-        self._subscribers: list[zenoh.Subscriber] = []
+        """Each input's FIFO and what takes a message from it (see ``drain``)."""
         inputs = [(topic, rs, zenoh.Locality.ANY) for topic, rs in remote_inputs.items()]
         inputs += [  # what another session puts on a topic published here
             (topic, rs, zenoh.Locality.REMOTE) for topic, rs in self.local_readers.items()
         ]
         for topic, readers, origin in inputs:
             key, take = keys.data(self.vehicle, topic), wire_reader(topic, readers)
-            if info["mode"] == "lockstep":
-                fifo = zenoh.handlers.FifoChannel(INBOX_CAPACITY)
-                sub = session.declare_subscriber(key, fifo, allowed_origin=origin)
-                self._inboxes.append((sub, take))
-            else:
-                sub = session.declare_subscriber(key, take, allowed_origin=origin)
-            self._subscribers.append(sub)
+            fifo = zenoh.handlers.FifoChannel(INBOX_CAPACITY)
+            sub = session.declare_subscriber(key, fifo, allowed_origin=origin)
+            self._inboxes.append((sub, take))
         self._publishers = {
             topic: transport.reliable_publisher(session, keys.data(self.vehicle, topic))
             for b in self.bindings
@@ -156,8 +152,8 @@ class ProcessHost:
         ]
 
     def drain(self) -> None:
-        """Lockstep: take every input message waiting in the FIFOs into the readers' buffers,
-        in this thread (no thread is woken per message)."""
+        """Take every input message waiting in the FIFOs into the readers' buffers, in this
+        thread (no thread is woken per message, none competes with a step for the interpreter)."""
         for sub, take in self._inboxes:
             while (sample := sub.try_recv()) is not None:
                 take(sample)

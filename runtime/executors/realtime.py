@@ -16,12 +16,25 @@ lockstep, which have no phases), the order within a tick stays config order, and
 age (``age_*`` in ``stats/<node>``) counts its phase, since its outputs leave that much after
 their stamp. Each node measures its lateness (the period error in ``stats/<node>``) against its
 own deadline; ticks a process had to skip (it woke a whole base period or more behind) are
-counted as overruns of every node due in them."""
+counted as overruns of every node due in them.
+
+The stepping thread, and it alone, asks for ``SCHED_FIFO`` at ``clock.priority`` (default 10;
+0 does not ask), so that its wake-ups preempt ordinary work on the machine; Zenoh's threads and
+the stop callback keep ordinary scheduling. Where the system refuses (no
+``CAP_SYS_NICE``, no ``RLIMIT_RTPRIO``) the process steps at ordinary priority and says so in
+its log. It sleeps until ``clock.spin`` (default 0.3 ms) before a deadline and watches the clock
+for the rest: the machine's wake-up latency (0.2-0.3 ms here, under ``SCHED_FIFO`` too) is
+spent before the deadline instead of after it. Inputs wait in Zenoh FIFOs that the stepping
+thread takes right before each step (``ProcessHost.drain``): no callback thread competes with a
+step, or with a wake-up, for the interpreter."""
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 import queue
+import threading
 import time
 from collections.abc import Sequence
 
@@ -35,6 +48,8 @@ from runtime.process import ProcessHost, query_info
 
 START_MARGIN_S = 0.3
 """The epoch is set this far after every node is ready, so all start at t = 0."""
+
+log = logging.getLogger("hil.realtime")
 
 PHASE_SPREAD = 0.5
 """The phases of a process lie within this fraction of its base period: the last node still
@@ -54,15 +69,47 @@ def phases(periods_ns: Sequence[int], warp: float, slot_s: float) -> list[float]
     return [i * slot for i in range(len(periods_ns))]
 
 
+def raise_priority(name: str, priority: int) -> bool:
+    """Put the calling thread of process ``name`` under ``SCHED_FIFO`` at ``priority`` (0:
+    leave it) and log what it steps under; whether it got it."""
+    if priority <= 0:
+        log.info("%s: stepping under ordinary scheduling (clock.priority 0)", name)
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        log.warning(
+            "%s: SCHED_FIFO %d refused (%s): stepping under ordinary scheduling, with more "
+            "jitter (clock.priority: 0 does not ask)", name, priority, error.strerror,
+        )  # fmt: skip
+        return False
+    log.info("%s: stepping under SCHED_FIFO %d", name, priority)
+    return True
+
+
+def wait_until(deadline_ns: float, stop: threading.Event, spin_ns: int) -> bool:
+    """Until the wall clock reads ``deadline_ns``: sleep to ``spin_ns`` before it, then watch
+    the clock; True when told to stop meanwhile."""
+    delay = (deadline_ns - spin_ns - time.time_ns()) / NS
+    if delay > 0 and stop.wait(delay):
+        return True
+    while time.time_ns() < deadline_ns:
+        pass
+    return False
+
+
 def serve(host: ProcessHost) -> None:
     """Step the process's nodes on their deadlines until the process is told to stop."""
+    clock = host.stack.config["clock"]
+    raise_priority(host.name, clock["priority"])
+    spin_ns = round(clock["spin"] * NS)
     bindings = host.bindings
     warp = float(host.info["warp"])
     epoch_wall = int(host.info["epoch_wall_ns"])
     base = math.gcd(*(b.period_ns for b in bindings))
     every = [b.period_ns // base for b in bindings]
     wall_base = base / warp
-    slot = float(host.stack.config["clock"]["slot"])
+    slot = float(clock["slot"])
     offsets = phases([b.period_ns for b in bindings], warp, slot)
     for binding, phase in zip(bindings, offsets, strict=True):
         binding.phase_s = phase
@@ -75,10 +122,10 @@ def serve(host: ProcessHost) -> None:
             if k % n:
                 continue
             deadline = tick + offset
-            delay = (deadline - time.time_ns()) / NS
-            if delay > 0 and host.stop.wait(delay):
+            if wait_until(deadline, host.stop, spin_ns):
                 return
             lateness = (time.time_ns() - deadline) / NS
+            host.drain()
             host.step(binding, int(k * base), lateness)
             node = binding.node
             if node.stop_request:
