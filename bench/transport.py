@@ -7,12 +7,13 @@ against bare zenoh-python with the same payload size, measured side by side in o
 Runtime path, per hop: the per-type encoder of a demo.Signal (``Registry.encoder``: what a node
 process encodes an output with when no reader in that process takes it, ``Binding.wire_only``),
 ``reliable_publisher`` (BLOCK, reliable, application/json) ``put`` with the (stamp, seq, origin)
-attachment, as ``ProcessHost`` puts every output, the subscriber
-callback a node process declares (``process.wire_reader``: ``parse_attachment`` and
-``Binding.receiver``: the schema check, which yields stamp and seq, and the buffer, where the
-bytes wait to be decoded by the step that reads them; the receiver trims its buffer every 1000
-messages as a step would, so most are superseded unread). The pinger and ponger decode every
-message (``Binding.receive``).
+attachment, as ``ProcessHost`` puts every output; at the receiver, the input FIFO a node process
+declares and one thread that takes the samples from it, as the stepping thread does
+(``ProcessHost.drain``: ``process.wire_reader``, i.e. the attachment and ``Binding.receiver``:
+the schema check, which yields stamp and seq, and the buffer, where the bytes wait to be
+decoded by the step that reads them; the receiver trims its buffer every 1000 messages as a
+step would, so most are superseded unread; when the FIFO is empty it blocks on it). The pinger
+and ponger decode every message (``Binding.receive``).
 Bare path: the same bytes, a BLOCK + reliable publisher, a callback that touches the payload.
 
 Every endpoint is its own process (multiprocessing ``spawn``); sessions open inside the
@@ -35,7 +36,8 @@ Each throughput run also reports the CPU time per message of the sender and of t
 process (every thread, Zenoh's included: the receiver's from its first to its last message).
 With ``--profile DIR`` the codec loop runs under cProfile (``codec.prof``), and after the
 measured rounds one more throughput run of each path profiles the sender's loop and the
-receiver's callback thread (``bare-sender.prof``, ``runtime-receiver.prof``...), uncounted.
+receiver's callback or taking thread (``bare-sender.prof``, ``runtime-receiver.prof``...),
+uncounted.
 """
 
 from __future__ import annotations
@@ -244,8 +246,8 @@ def sender(kind: str, topology: str, port: int, messages: int, go, out, profile=
 
 def receiver(kind: str, topology: str, port: int, messages: int, ready, out, profile=None) -> None:  # type: ignore[no-untyped-def]
     """Count ``messages`` messages; report the rate and this process's CPU time per message
-    (every thread: Zenoh's and the callback's) between the first and the last; with
-    ``profile``, the callback thread runs under cProfile (written there)."""
+    (every thread: Zenoh's and the callback's or the taking thread's) between the first and the
+    last; with ``profile``, that thread runs under cProfile (written there)."""
     from runtime import keys
 
     mode, listen, connect = _endpoint_args(topology, port, 0)
@@ -254,23 +256,32 @@ def receiver(kind: str, topology: str, port: int, messages: int, ready, out, pro
     state = {"n": 0, "first": 0.0, "last": 0.0, "cpu0": 0.0, "cpu1": 0.0}
     profiler = cProfile.Profile() if profile else None
     if kind == "runtime":
-        from runtime.process import wire_reader
+        import zenoh
+
+        from runtime.process import INBOX_CAPACITY, wire_reader
 
         _, binding = _runtime_bits("filter")
-        on_wire = wire_reader(PING, [binding])
+        take = wire_reader(PING, [binding])
         buffer = binding.buffers[PING]
+        fifo = zenoh.handlers.FifoChannel(INBOX_CAPACITY)
 
-        def on_data(sample) -> None:  # type: ignore[no-untyped-def]
-            on_wire(sample)
-            n = state["n"] = state["n"] + 1
-            now = time.perf_counter()
-            if n == 1:
-                _first(now)
-            state["last"] = now
-            if n % 1000 == 0:  # what a node's step does: keep only the latest before now
-                buffer.latest_before(time.time_ns())
-            if n >= messages:
-                _last()
+        def drain(sub) -> None:  # type: ignore[no-untyped-def]
+            n = 0
+            while n < messages:
+                sample = sub.recv()  # the FIFO is empty: wait for the next one
+                while sample is not None:
+                    take(sample)
+                    n = state["n"] = n + 1
+                    now = time.perf_counter()
+                    if n == 1:
+                        _first(now)
+                    state["last"] = now
+                    if n % 1000 == 0:  # what a node's step does: keep the latest before now
+                        buffer.latest_before(time.time_ns())
+                    if n >= messages:
+                        _last()
+                        return
+                    sample = sub.try_recv()
 
     else:
 
@@ -295,7 +306,12 @@ def receiver(kind: str, topology: str, port: int, messages: int, ready, out, pro
             profiler.disable()
         done.set()
 
-    sub = session.declare_subscriber(keys.data(VEHICLE, PING), on_data)
+    if kind == "runtime":
+        sub = session.declare_subscriber(keys.data(VEHICLE, PING), fifo)
+        taker = threading.Thread(target=drain, args=(sub,), daemon=True)
+        taker.start()
+    else:
+        sub = session.declare_subscriber(keys.data(VEHICLE, PING), on_data)
     ready.put("receiver")
     done.wait(120)
     n = state["n"]

@@ -22,7 +22,6 @@ from __future__ import annotations
 import bisect
 import logging
 import math
-import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -170,7 +169,8 @@ class InputBuffer:
 
 
 class Binding:
-    """One node under any executor. ``receive`` may be called from transport threads."""
+    """One node under any executor, driven by one thread: the one that steps it also takes its
+    inputs (``receive``, ``receiver``, ``accept``), so nothing here takes a lock."""
 
     def __init__(self, node: Node, registry: Registry, epoch_ns: int, clock: str) -> None:
         self.node = node
@@ -188,10 +188,6 @@ class Binding:
         """Output topics no reader of this process takes (set before the first step): for them
         ``step_local`` encodes straight, as ``step`` does, with nothing to check for a reader."""
         self.rejects = RejectCounter(node.name)
-        self._mutex = threading.Lock()
-        self.lock = threading.Condition(self._mutex)
-        self._waiters = self.lock._waiters  # type: ignore[attr-defined]
-        """The threads waiting on ``lock``: a new message wakes them only when there are some."""
         self.steps = 0
         self.overruns = 0
         self.stats_topic = keys.stats(node.name)
@@ -242,8 +238,6 @@ class Binding:
         decode = self.registry.decoder(type_name)
         buffer = self.buffers[topic]
         push, keep_checked = buffer.push, buffer.keep
-        mutex, waiters, notify = self._mutex, self._waiters, self.lock.notify_all
-        acquire, release = mutex.acquire, mutex.release
         rejects = self.rejects
 
         def keep(data: bytes, origin: int | None = None) -> bool:
@@ -254,23 +248,14 @@ class Binding:
                 except CHECK_ERRORS:
                     pass
                 else:
-                    acquire()
-                    try:
-                        keep_checked(data, sec * NS + nsec, seq, origin)
-                        if waiters:
-                            notify()
-                    finally:
-                        release()
+                    keep_checked(data, sec * NS + nsec, seq, origin)
                     return True
             verdict = decode(data)
             if verdict.__class__ is Reject:
-                with mutex:
-                    rejects.add(topic, verdict)  # type: ignore[arg-type]
+                rejects.add(topic, verdict)  # type: ignore[arg-type]
                 return False
-            with mutex:  # only the reference accepted it: keep what it decoded
-                push(verdict, origin)  # type: ignore[arg-type]
-                if waiters:
-                    notify()
+            # only the reference accepted it: keep what it decoded
+            push(verdict, origin)  # type: ignore[arg-type]
             return True
 
         return keep
@@ -278,44 +263,21 @@ class Binding:
     def _receiver(self, topic: str) -> Callable[[bytes, int | None], dict | None]:
         decode = self.registry.decoder(self.types[topic])
         push = self.buffers[topic].push
-        mutex, waiters, notify = self._mutex, self._waiters, self.lock.notify_all
         rejects = self.rejects
 
         def receive(data: bytes, origin: int | None = None) -> dict | None:
             message = decode(data)
             if message.__class__ is Reject:
-                with mutex:
-                    rejects.add(topic, message)
+                rejects.add(topic, message)
                 return None
-            with mutex:
-                push(message, origin)
-                if waiters:
-                    notify()
+            push(message, origin)
             return message
 
         return receive
 
     def accept(self, topic: str, message: dict, origin: int | None = None) -> None:
         """Buffer an input message that is already decoded and valid (read-only for the node)."""
-        with self._mutex:
-            self.buffers[topic].push(message, origin)
-            if self._waiters:
-                self.lock.notify_all()
-
-    def wait_for(self, expect: dict[str, int], timeout: float) -> list[str]:
-        """Block until each input topic has seen seq >= expect[topic]; return the late ones."""
-        deadline = time.monotonic() + timeout
-        with self.lock:
-            while True:
-                late = [
-                    t
-                    for t, s in expect.items()
-                    if t in self.buffers and self.buffers[t].last_seq < s
-                ]
-                remaining = deadline - time.monotonic()
-                if not late or remaining <= 0:
-                    return late
-                self.lock.wait(remaining)
+        self.buffers[topic].push(message, origin)
 
     def step(self, t_rel_ns: int, lateness_s: float = 0.0) -> list[Outgoing]:
         """Run one step at run time ``t_rel_ns``; return (topic, bytes, seq) to publish."""
@@ -335,12 +297,11 @@ class Binding:
         t_abs = self._epoch_ns + t_rel_ns
         inputs = {}
         origin = None
-        with self._mutex:
-            for topic, buf in self.buffers.items():
-                inputs[topic] = buf.latest_before(t_abs)
-                o = buf.origin
-                if o is not None and (origin is None or o > origin):
-                    origin = o
+        for topic, buf in self.buffers.items():
+            inputs[topic] = buf.latest_before(t_abs)
+            o = buf.origin
+            if o is not None and (origin is None or o > origin):
+                origin = o
         node = self.node
         started = perf_counter()
         outputs = node.step(t_rel_ns / 1e9, inputs)

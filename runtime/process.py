@@ -58,9 +58,9 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
 
 
 def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], None]:
-    """The subscriber callback of ``topic``: the origin from the attachment, the payload checked
-    and kept by each of ``readers`` (``Binding.receiver``: every reader counts a reject, as in
-    a process of its own, and decodes only what its steps read)."""
+    """What takes a sample of ``topic`` from its FIFO: the origin from the attachment, the
+    payload checked and kept by each of ``readers`` (``Binding.receiver``: every reader counts
+    a reject, as in a process of its own, and decodes only what its steps read)."""
     receivers = [reader.receiver(topic) for reader in readers]
     if len(receivers) == 1:
         (receive,) = receivers
@@ -87,7 +87,7 @@ def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], 
 
 
 class ProcessHost:
-    """The nodes of one process on a Zenoh session: inputs from other processes by callback,
+    """The nodes of one process on a Zenoh session: inputs from other processes in FIFOs,
     inputs from this process in process, every output on a BLOCK publisher. A foreign message on
     a topic published here (a tool, garbage) still reaches the readers here, checked and counted
     as it would be in a process of their own."""

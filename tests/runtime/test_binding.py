@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import threading
 import time
 
 import pytest
@@ -180,27 +179,6 @@ def test_an_undeclared_output_is_an_error(demo_stack, registry):
     source.node.step = lambda t, inputs: {"signal/other": {"value": 1.0}}
     with pytest.raises(KeyError, match="undeclared output"):
         source.step(0)
-
-
-def test_wait_for_blocks_until_the_expected_seq_arrives(demo_stack, registry):
-    source = Binding(demo_stack.build("source"), registry, 0, "inprocess")
-    filt = Binding(demo_stack.build("filter"), registry, 0, "inprocess")
-    assert filt.wait_for({"signal/raw": -1}, timeout=0.0) == []
-    assert filt.wait_for({"signal/raw": 0}, timeout=0.05) == ["signal/raw"]
-    out = [o[1] for k in range(3) for o in source.step(k * 20 * MS)]
-
-    def deliver() -> None:
-        for data in out:
-            time.sleep(0.02)
-            filt.receive("signal/raw", data)
-
-    thread = threading.Thread(target=deliver)
-    started = time.monotonic()
-    thread.start()
-    assert filt.wait_for({"signal/raw": 2}, timeout=5.0) == []
-    assert time.monotonic() - started < 2.0
-    thread.join()
-    assert filt.buffers["signal/raw"].last_seq == 2
 
 
 def test_stats_windows(demo_stack, registry):
