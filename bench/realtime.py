@@ -7,10 +7,10 @@ the run goes on; a process of several nodes, e.g. ``plant``, has a row of its ow
     python bench/realtime.py [--duration 60] [--processes config|per-node] [--json]
 
 Jitter is the wake-up lateness of each step against its absolute deadline (the period error):
-the tick's deadline plus the node's phase in its process (runtime/executors/realtime.py; the
-phase column). Overruns are the ticks a process skipped because it woke a whole base period or
-more behind (a stall of the machine or a step longer than the period), counted for every node
-that was due in them, over the whole run.
+the tick's deadline plus its process's stagger and the node's phase in its process
+(runtime/executors/realtime.py; the phase column). Overruns are the ticks a process skipped
+because it woke a whole base period or more behind (a stall of the machine or a step longer
+than the period), counted for every node that was due in them, over the whole run.
 Each node publishes one stats window per second of run time; the table gives the median over
 windows of the p50, the median and the worst window of the p99, and the largest lateness seen.
 CPU share is CPU seconds (user + system) per wall second of one core, over a window from 5 s
@@ -73,18 +73,24 @@ def summarize(stats: dict[str, list[dict]]) -> list[dict[str, Any]]:
 
 
 def phases_ms(processes: str) -> dict[str, float]:
-    """The phase of each node in its process [ms], as the real-time executor computes it."""
+    """The phase of each node [ms]: its process's stagger plus its phase in the process, as the
+    real-time executor computes them."""
     from runtime.config import PER_NODE, load, per_node
-    from runtime.executors.realtime import phases
+    from runtime.executors.realtime import phases, stagger
+    from runtime.node import NS
 
     stack = load(ROOT / "configs" / f"{CONFIG}.yaml")
     if processes == PER_NODE:
         per_node(stack)
-    slot = stack.config["clock"]["slot"]
+    clock = stack.config["clock"]
+    groups = stack.processes()
+    wall_base_s = stack.base_period_ns() / NS
     out = {}
-    for members in stack.processes().values():
+    for place, members in enumerate(groups.values()):
+        shift = stagger(place, len(groups), wall_base_s, clock["stagger"])
         periods = [stack.nodes[name].period_ns for name in members]
-        out.update(zip(members, (1e3 * p for p in phases(periods, 1.0, slot)), strict=True))
+        in_process = phases(periods, 1.0, clock["slot"])
+        out.update(zip(members, (1e3 * (shift + p) for p in in_process), strict=True))
     return out
 
 

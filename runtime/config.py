@@ -42,6 +42,7 @@ RUNTIME_SCHEMA: dict = {
                 "slot": {"type": "number", "minimum": 0, "default": 0.002},
                 "priority": {"type": "integer", "minimum": 0, "maximum": 99, "default": 10},
                 "spin": {"type": "number", "minimum": 0, "maximum": 0.01, "default": 0.0003},
+                "stagger": {"type": "number", "minimum": 0, "default": 0.0005},
             },
         },
         "vehicle": {

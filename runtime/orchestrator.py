@@ -219,6 +219,7 @@ class Orchestrator:
             "epoch_wall_ns": int(epoch),
             "started": False,
             "base_period_ns": stack.base_period_ns(),
+            "processes": list(stack.processes()),
         }
         if options.duration:
             self.info["end_ns"] = round(options.duration * NS)

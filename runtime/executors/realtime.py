@@ -18,6 +18,13 @@ their stamp. Each node measures its lateness (the period error in ``stats/<node>
 own deadline; ticks a process had to skip (it woke a whole base period or more behind) are
 counted as overruns of every node due in them.
 
+Processes are staggered the same way: the ticks of the process at place i of the run's
+``processes`` (in ``@clock/info``) are ``i * clock.stagger`` late (wall time, default 0.5 ms,
+shrunk so that all lie within ``STAGGER_SPREAD`` of the stack's base period), which adds to its
+nodes' phases. Without it the first nodes of every process wake at the same instant, more of
+them than there are cores, and a ``SCHED_FIFO`` thread does not preempt another of its
+priority: the last ones wait for the others' steps.
+
 The stepping thread, and it alone, asks for ``SCHED_FIFO`` at ``clock.priority`` (default 10;
 0 does not ask), so that its wake-ups preempt ordinary work on the machine; Zenoh's threads and
 the stop callback keep ordinary scheduling. Where the system refuses (no
@@ -55,6 +62,9 @@ PHASE_SPREAD = 0.5
 """The phases of a process lie within this fraction of its base period: the last node still
 has half a period for its step and for its messages to reach the other processes."""
 
+STAGGER_SPREAD = 0.25
+"""The processes' staggered ticks lie within this fraction of the stack's base period."""
+
 
 def due_in(first: int, count: int, every: int) -> int:
     """How many of the ticks ``first .. first + count - 1`` are multiples of ``every``."""
@@ -67,6 +77,13 @@ def phases(periods_ns: Sequence[int], warp: float, slot_s: float) -> list[float]
     wall_base_s = math.gcd(*periods_ns) / warp / NS
     slot = min(slot_s, PHASE_SPREAD * wall_base_s / len(periods_ns))
     return [i * slot for i in range(len(periods_ns))]
+
+
+def stagger(place: int, count: int, wall_base_s: float, stagger_s: float) -> float:
+    """Wall offset [s] of the ticks of the process at ``place`` of the run's ``count``
+    processes (``@clock/info``'s ``processes``): ``place * stagger_s``, the stagger shrunk so
+    that every process's lies within ``STAGGER_SPREAD`` of the stack's base period (wall)."""
+    return place * min(stagger_s, STAGGER_SPREAD * wall_base_s / max(count, 1))
 
 
 def raise_priority(name: str, priority: int) -> bool:
@@ -110,9 +127,13 @@ def serve(host: ProcessHost) -> None:
     every = [b.period_ns // base for b in bindings]
     wall_base = base / warp
     slot = float(clock["slot"])
+    order = host.info.get("processes", [])
+    place = order.index(host.name) if host.name in order else 0
+    wall_stack_base_s = host.stack.base_period_ns() / warp / NS
+    shift = stagger(place, len(order), wall_stack_base_s, float(clock["stagger"]))
     offsets = phases([b.period_ns for b in bindings], warp, slot)
     for binding, phase in zip(bindings, offsets, strict=True):
-        binding.phase_s = phase
+        binding.phase_s = shift + phase
     schedule = [(b, n, b.phase_s * NS) for b, n in zip(bindings, every, strict=True)]
     now = time.time_ns()
     k = max(0, int(-(-(now - epoch_wall) * warp // base))) if now > epoch_wall else 0

@@ -1,4 +1,5 @@
-"""In real time each node of a process steps on its own deadline (its phase in the tick).
+"""In real time each node of a process steps on its own deadline (its phase in the tick), and
+each process's ticks are staggered by its place in the run (``clock.stagger``).
 
 ``hil up demo --clock realtime`` with source, filter and sink in one process, a source that
 holds the CPU for 1.5 ms per step and ``clock.slot`` 3 ms: the filter (phase 3 ms of the 20 ms
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
 
-from runtime.executors.realtime import phases
+from runtime.executors.realtime import STAGGER_SPREAD, phases, stagger
 from runtime.node import NS
 
 pytestmark = pytest.mark.slow
@@ -77,3 +78,36 @@ def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_pat
     delay = np.array([filtered[t] - t for t in common]) / 1e9
     assert np.median(delay) >= phase["filter"], np.median(delay)
     assert np.mean([filtered[t] > raw[t] for t in common]) > 0.99
+
+
+def test_processes_are_staggered_by_their_place_in_the_run(tmp_path, port):
+    """The demo's three nodes in three processes, ``clock.stagger`` 1.5 ms: the filter's process
+    ticks 1.5 ms after the source's and the sink's 3 ms after, which the nodes' data age and the
+    recorder's arrival times show; none is late against its own deadline for it."""
+    shift = 0.0015
+    assert stagger(2, 3, TICK_S, shift) == pytest.approx(2 * shift)
+    assert stagger(2, 3, TICK_S, 0.01) == pytest.approx(2 * STAGGER_SPREAD * TICK_S / 3)  # capped
+    assert stagger(0, 3, TICK_S, shift) == 0.0
+    out = tmp_path / "stagger.mcap"
+    done = run_hil(
+        "up", str(DEMO), "--clock", "realtime", "--duration", str(DURATION_S),
+        "--set", f"clock.stagger={shift}", "--set", "nodes.sink.stop_after=1000",
+        "--record", str(out), *listen(port),
+        cwd=tmp_path, timeout=DURATION_S + 60,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    rec = read_mcap(out)
+    place = {"source": 0, "filter": 1, "sink": 2}  # the demo's processes, in config order
+    for hops, node in enumerate(("filter", "sink"), 1):
+        windows = rec.decoded(f"stats/{node}")[1:]
+        age50 = float(np.median([w["age_p50_s"] for w in windows]))
+        late50 = float(np.median([w["jitter_p50_s"] for w in windows]))
+        floor = hops * TICK_S + place[node] * shift
+        assert floor <= age50 < floor + 0.002, (node, age50, floor)
+        assert late50 < shift / 2, (node, late50)
+    raw = {m.publish_time: m.log_time for m in rec.messages["signal/raw"]}
+    filtered = {m.publish_time: m.log_time for m in rec.messages["signal/filtered"]}
+    common = sorted(set(raw) & set(filtered))
+    assert len(common) >= (DURATION_S - 1) / TICK_S
+    delay = np.median([filtered[t] - t for t in common]) / 1e9
+    assert delay >= shift, delay
