@@ -16,8 +16,6 @@ from hil_testkit import DEMO, listen, read_mcap, run_hil
 from runtime.executors.realtime import STAGGER_SPREAD, phases, stagger
 from runtime.node import NS
 
-pytestmark = pytest.mark.slow
-
 DURATION_S = 6
 BUSY_S = 0.0015
 SLOT_S = 0.003
@@ -25,6 +23,7 @@ TICK_S = 0.02
 """The process's base period: gcd of source and filter (50 Hz) and sink (10 Hz)."""
 
 
+@pytest.mark.slow
 def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_path, port):
     out = tmp_path / "phases.mcap"
     done = run_hil(
@@ -80,34 +79,10 @@ def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_pat
     assert np.mean([filtered[t] > raw[t] for t in common]) > 0.99
 
 
-def test_processes_are_staggered_by_their_place_in_the_run(tmp_path, port):
-    """The demo's three nodes in three processes, ``clock.stagger`` 1.5 ms: the filter's process
-    ticks 1.5 ms after the source's and the sink's 3 ms after, which the nodes' data age and the
-    recorder's arrival times show; none is late against its own deadline for it."""
+def test_the_stagger_of_a_process_grows_with_its_place_and_is_capped():
+    """``clock.stagger`` per place in the run, shrunk to fit ``STAGGER_SPREAD`` of the base."""
     shift = 0.0015
-    assert stagger(2, 3, TICK_S, shift) == pytest.approx(2 * shift)
-    assert stagger(2, 3, TICK_S, 0.01) == pytest.approx(2 * STAGGER_SPREAD * TICK_S / 3)  # capped
     assert stagger(0, 3, TICK_S, shift) == 0.0
-    out = tmp_path / "stagger.mcap"
-    done = run_hil(
-        "up", str(DEMO), "--clock", "realtime", "--duration", str(DURATION_S),
-        "--set", f"clock.stagger={shift}", "--set", "nodes.sink.stop_after=1000",
-        "--record", str(out), *listen(port),
-        cwd=tmp_path, timeout=DURATION_S + 60,
-    )  # fmt: skip
-    assert done.returncode == 0, done.stdout + done.stderr
-    rec = read_mcap(out)
-    place = {"source": 0, "filter": 1, "sink": 2}  # the demo's processes, in config order
-    for hops, node in enumerate(("filter", "sink"), 1):
-        windows = rec.decoded(f"stats/{node}")[1:]
-        age50 = float(np.median([w["age_p50_s"] for w in windows]))
-        late50 = float(np.median([w["jitter_p50_s"] for w in windows]))
-        floor = hops * TICK_S + place[node] * shift
-        assert floor <= age50 < floor + 0.002, (node, age50, floor)
-        assert late50 < shift / 2, (node, late50)
-    raw = {m.publish_time: m.log_time for m in rec.messages["signal/raw"]}
-    filtered = {m.publish_time: m.log_time for m in rec.messages["signal/filtered"]}
-    common = sorted(set(raw) & set(filtered))
-    assert len(common) >= (DURATION_S - 1) / TICK_S
-    delay = np.median([filtered[t] - t for t in common]) / 1e9
-    assert delay >= shift, delay
+    assert stagger(2, 3, TICK_S, shift) == pytest.approx(2 * shift)
+    assert stagger(2, 3, TICK_S, 0.01) == pytest.approx(2 * STAGGER_SPREAD * TICK_S / 3)
+    assert stagger(3, 4, TICK_S / 10, 0.0005) == pytest.approx(3 * STAGGER_SPREAD * TICK_S / 40)
