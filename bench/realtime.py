@@ -31,6 +31,9 @@ from _common import ROOT, ProcSampler, emit, free_port, load_text, median, parse
 
 CONFIG = "waypoints_current"
 CONTROLLER_PERIOD_S = 1 / 25
+PRIORITY = 10
+"""``clock.priority`` of the measured runs (BENCHMARKS.md's figures: the stepping threads under
+``SCHED_FIFO`` 10; the runtime's default is 0)."""
 
 
 def read_stats(path: Path) -> tuple[dict[str, list[dict]], dict[str, Any]]:
@@ -101,7 +104,7 @@ def measure(duration: float, processes: str = "config") -> dict[str, Any]:
     argv = [sys.executable, "-m", "runtime.cli", "--log-level", "WARNING", "up", CONFIG]
     argv += ["--clock", "realtime", "--duration", f"{duration:g}", "--record", str(path)]
     argv += ["--listen", f"tcp/127.0.0.1:{port}", "--status-period", "3600"]
-    argv += ["--processes", processes]
+    argv += ["--processes", processes, "--set", f"clock.priority={PRIORITY}"]
     load_before = load_text()
     say(f"hil up {CONFIG} --clock realtime --duration {duration:g} (load {load_before})")
     started = time.perf_counter()

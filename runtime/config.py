@@ -40,7 +40,7 @@ RUNTIME_SCHEMA: dict = {
                 "step_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 10.0},
                 "stats_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
                 "slot": {"type": "number", "minimum": 0, "default": 0.002},
-                "priority": {"type": "integer", "minimum": 0, "maximum": 99, "default": 10},
+                "priority": {"type": "integer", "minimum": 0, "maximum": 99, "default": 0},
                 "spin": {"type": "number", "minimum": 0, "maximum": 0.01, "default": 0.0003},
                 "stagger": {"type": "number", "minimum": 0, "default": 0.0005},
             },

@@ -25,8 +25,10 @@ nodes' phases. Without it the first nodes of every process wake at the same inst
 them than there are cores, and a ``SCHED_FIFO`` thread does not preempt another of its
 priority: the last ones wait for the others' steps.
 
-The stepping thread, and it alone, asks for ``SCHED_FIFO`` at ``clock.priority`` (default 10;
-0 does not ask), so that its wake-ups preempt ordinary work on the machine; Zenoh's threads and
+The stepping thread, and it alone, asks for ``SCHED_FIFO`` at ``clock.priority`` (0, the
+default, does not ask: under load the router and the recorder, at ordinary priority, then hold
+real-time publishers back through BLOCK and the gain turns into stalls; opt in where they
+have the room), so that its wake-ups preempt ordinary work on the machine; Zenoh's threads and
 the stop callback keep ordinary scheduling. Where the system refuses (no
 ``CAP_SYS_NICE``, no ``RLIMIT_RTPRIO``) the process steps at ordinary priority and says so in
 its log. It sleeps until ``clock.spin`` (default 0.3 ms) before a deadline and watches the clock
