@@ -248,7 +248,7 @@ class Lockstep:
     def _watchdog(self) -> None:
         """Nudge a stepping thread blocked longer than ``NUDGE_S``: it then takes the input
         FIFOs (a full one would hold back the marker it waits for) and says what it waits for."""
-        while not self.host.stop.wait(NUDGE_S) and not self._ended:
+        while not self.host.stop.wait(NUDGE_S):
             if self._blocked is not None and time.monotonic() - self._blocked_since > NUDGE_S:
                 self._nudge()
 

@@ -131,7 +131,7 @@ def serve(host: ProcessHost) -> None:
     slot = float(clock["slot"])
     order = host.info.get("processes", [])
     place = order.index(host.name) if host.name in order else 0
-    wall_stack_base_s = host.stack.base_period_ns() / warp / NS
+    wall_stack_base_s = int(host.info["base_period_ns"]) / warp / NS
     shift = stagger(place, len(order), wall_stack_base_s, float(clock["stagger"]))
     offsets = phases([b.period_ns for b in bindings], warp, slot)
     for binding, phase in zip(bindings, offsets, strict=True):
