@@ -31,7 +31,8 @@ real-time publishers back through BLOCK and the gain turns into stalls; opt in w
 have the room), so that its wake-ups preempt ordinary work on the machine; Zenoh's threads and
 the stop callback keep ordinary scheduling. Where the system refuses (no
 ``CAP_SYS_NICE``, no ``RLIMIT_RTPRIO``) the process steps at ordinary priority and says so in
-its log. It sleeps until ``clock.spin`` (default 0.3 ms) before a deadline and watches the clock
+its log; a process whose steps keep it behind its deadlines for ``HOG_S`` returns to it.
+It sleeps until ``clock.spin`` (default 0.3 ms) before a deadline and watches the clock
 for the rest: the machine's wake-up latency (0.2-0.3 ms here, under ``SCHED_FIFO`` too) is
 spent before the deadline instead of after it. Inputs wait in Zenoh FIFOs that the stepping
 thread takes right before each step (``ProcessHost.drain``): no callback thread competes with a
@@ -59,6 +60,11 @@ START_MARGIN_S = 0.3
 """The epoch is set this far after every node is ready, so all start at t = 0."""
 
 log = logging.getLogger("hil.realtime")
+
+HOG_S = 1.0
+"""A ``SCHED_FIFO`` stepping thread that has found every deadline already past for this much
+CPU time [s] (its steps take longer than their period) returns to ordinary scheduling: at
+real-time priority it would hold a core from everything else on the machine."""
 
 PHASE_SPREAD = 0.5
 """The phases of a process lie within this fraction of its base period: the last node still
@@ -117,11 +123,26 @@ def wait_until(deadline_ns: float, stop: threading.Event, spin_ns: int) -> bool:
     return False
 
 
+def lower_priority(name: str, busy_s: float) -> bool:
+    """Return the calling thread of process ``name`` to ordinary scheduling: it has stepped
+    ``busy_s`` [s of CPU] behind its deadlines without a pause; False (no longer real time)."""
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    log.warning(
+        "%s: %.1f s of steps behind its deadlines without a pause: back to ordinary "
+        "scheduling, so that the rest of the machine (the router, the recorder) still runs",
+        name, busy_s,
+    )  # fmt: skip
+    return False
+
+
 def serve(host: ProcessHost) -> None:
     """Step the process's nodes on their deadlines until the process is told to stop."""
     clock = host.stack.config["clock"]
-    raise_priority(host.name, clock["priority"])
+    real_time = raise_priority(host.name, clock["priority"])
     spin_ns = round(clock["spin"] * NS)
+    idle_cpu = time.thread_time_ns()
+    """This thread's CPU time when it last found a deadline still ahead [ns] (CPU time, so that
+    a stall of the whole machine does not count as a step that holds the CPU)."""
     bindings = host.bindings
     warp = float(host.info["warp"])
     epoch_wall = int(host.info["epoch_wall_ns"])
@@ -145,6 +166,10 @@ def serve(host: ProcessHost) -> None:
             if k % n:
                 continue
             deadline = tick + offset
+            if deadline > time.time_ns():
+                idle_cpu = time.thread_time_ns()
+            elif real_time and (busy := time.thread_time_ns() - idle_cpu) > HOG_S * NS:
+                real_time = lower_priority(host.name, busy / NS)
             if wait_until(deadline, host.stop, spin_ns):
                 return
             lateness = (time.time_ns() - deadline) / NS

@@ -1,6 +1,7 @@
 """How a real-time process waits for its deadlines: its stepping thread, and only it, runs under
-``SCHED_FIFO`` at ``clock.priority`` (none with 0; a refusal is logged and the run goes on),
-and ``wait_until`` never returns before a deadline however it spins."""
+``SCHED_FIFO`` at ``clock.priority`` (none with 0; a refusal is logged and the run goes on;
+a process whose steps outlast their period returns to ordinary scheduling), and
+``wait_until`` never returns before a deadline however it spins."""
 
 from __future__ import annotations
 
@@ -60,6 +61,31 @@ def test_only_the_stepping_thread_runs_under_sched_fifo(tmp_path, port):
         others = {tid: sched for tid, sched in threads.items() if tid != pid}
         assert len(others) >= 3, (name, threads)  # Zenoh's threads are there
         assert set(others.values()) == {(SCHED_OTHER, 0)}, (name, threads)
+
+
+@pytest.mark.slow
+def test_a_process_whose_steps_outlast_their_period_returns_to_ordinary_scheduling(tmp_path, port):
+    if not fifo_allowed():
+        pytest.skip("SCHED_FIFO is not allowed here")
+    out = tmp_path / "busy.mcap"
+    up = LiveHil(
+        "up", str(DEMO), "--clock", "realtime", "--duration", "30", "--record", str(out),
+        "--set", "nodes.sink.stop_after=100000", "--set", "nodes.source.busy=0.03",
+        "--set", "clock.priority=10", *listen(port), cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        wait_until_flowing(port)
+        pids = {name: node_pid(up.popen.pid, name) for name in ("source", "filter")}
+        assert None not in pids.values(), up.text()
+        deadline = time.monotonic() + 20
+        while threads_of(pids["source"])[pids["source"]][0] != SCHED_OTHER:
+            assert time.monotonic() < deadline, threads_of(pids["source"])
+            time.sleep(0.1)
+        assert threads_of(pids["filter"])[pids["filter"]] == (SCHED_FIFO, 10)  # it keeps up
+    finally:
+        up.kill()
+    text = (tmp_path / "busy.mcap.logs" / "source.log").read_text()
+    assert "behind its deadlines without a pause: back to ordinary scheduling" in text, text
 
 
 @pytest.mark.slow
