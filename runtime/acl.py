@@ -4,7 +4,9 @@ Each identity (a process: by default one per node, named after it) may put exact
 of the nodes it hosts, their statistics, and its own plumbing (their lockstep acknowledgements,
 the ``@node/<name>`` liveliness tokens of the process and of its nodes, stop requests). A
 satellite (``hil up --only ... --connect``) logs its router in to the primary's as one identity
-(``zenoh.identity``): a process that hosts the satellite's nodes. The orchestrator's session is
+(``zenoh.identity``): a process that hosts the satellite's nodes; the satellite's own router
+holds the sessions that log in to it to the same rules and lets its link to the primary, told
+by protocol, through (``for_satellite``). The orchestrator's session is
 the router's own, so it needs no rule: it alone puts ticks, stop, finish, health and fault
 injections. The recorder puts only its acknowledgement and token; the operator (the tools'
 console) puts the inputs no node publishes (arm, e-stop) and asks for faults. Everyone logged in
@@ -40,6 +42,11 @@ ALL_MESSAGES = [
     "liveliness_query",
     "declare_liveliness_subscriber",
 ]
+
+
+NOT_BY_USERNAME = ("interfaces", "link_protocols", "zids", "cert_common_names")
+"""Subject fields that match a session by something other than the user it logged in as (where
+it comes from, its certificate)."""
 
 
 @dataclass(frozen=True)
@@ -124,15 +131,20 @@ def grants(stack: Stack, processes: Mapping[str, Sequence[str]] | None = None) -
     return graph_grants(stack.vehicle, stack.graph(), processes or stack.processes())
 
 
-def _everyone(vehicle: str) -> list[dict]:
-    """Rules of every logged-in session: listen, ask the clock, watch liveliness, be served."""
-    plumbing = [
+def _reach(vehicle: str) -> list[str]:
+    """Every key a run of ``vehicle`` uses: its data, its clock, its tokens, its faults."""
+    return [
         keys.all_vehicles(),
         keys.all_data(vehicle),
         keys.clock(vehicle, "**"),
         keys.node_tokens(vehicle),
         keys.fault_request(vehicle),
     ]
+
+
+def _everyone(vehicle: str) -> list[dict]:
+    """Rules of every logged-in session: listen, ask the clock, watch liveliness, be served."""
+    plumbing = _reach(vehicle)
     return [
         {
             "id": "listen",
@@ -199,11 +211,13 @@ def graph_policy(
 
 def _matching_subjects(access_control: Mapping, identity: str) -> set[str]:
     """Ids of the subjects that match a session logged in as ``identity`` (a subject naming no
-    usernames matches every session)."""
+    usernames matches every session; one that matches by something else, where a session
+    comes from or its certificate, such as a satellite's link to the primary, matches none)."""
     return {
         s["id"]
         for s in access_control.get("subjects", [])
-        if not s.get("usernames") or identity in s["usernames"]
+        if not any(s.get(k) for k in NOT_BY_USERNAME)
+        and (not s.get("usernames") or identity in s["usernames"])
     }
 
 
@@ -270,9 +284,51 @@ def for_run(
     return policy(stack, processes), []
 
 
+def for_satellite(
+    stack: Stack, connect: Sequence[str], listen: Sequence[str]
+) -> tuple[dict | None, list[str]]:
+    """The policy a satellite's router gets, and warnings. The sessions that log in to it (its
+    own processes, the tools) get the primary's rules (``for_run``); its link to the primary,
+    which the primary's router has already filtered, may send anything of the run. The router
+    tells that link by its protocol (``connect``'s, e.g. tls) from its own endpoints'
+    (``listen``, tcp on loopback by default); where they share one it cannot, and the router
+    then enforces no policy, with a warning."""
+    generated, warnings = for_run(stack)
+    if generated is None:
+        return None, warnings
+    upstream = sorted({endpoint.partition("/")[0] for endpoint in connect})
+    local = sorted({endpoint.partition("/")[0] for endpoint in listen})
+    shared = set(upstream) & set(local)
+    if shared:
+        warnings.append(
+            f"no access control at this satellite's router: its link to the primary and its own "
+            f"endpoints both use {', '.join(sorted(shared))}, so it cannot tell the primary's "
+            "messages from a local session's; connect over tls and listen on tcp (the default)"
+        )
+        return None, warnings
+    generated["rules"].append(
+        {
+            "id": "primary/all",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ALL_MESSAGES,
+            "key_exprs": _reach(stack.vehicle),
+        }
+    )
+    generated["subjects"].append({"id": "primary", "link_protocols": upstream})
+    generated["policies"].append(
+        {"id": "primary", "rules": ["primary/all"], "subjects": ["primary"]}
+    )
+    return generated, warnings
+
+
 def describe(access_control: Mapping) -> str:
     """The policy as text, one line per rule: who, what, where."""
-    usernames = {s["id"]: s.get("usernames") for s in access_control.get("subjects", [])}
+    usernames = {
+        s["id"]: s.get("usernames")
+        or [f"{k}:{'/'.join(s[k])}" for k in NOT_BY_USERNAME if s.get(k)]
+        for s in access_control.get("subjects", [])
+    }
     rules = {r["id"]: r for r in access_control.get("rules", [])}
     lines = [
         f"default: {access_control.get('default_permission', 'deny')} "

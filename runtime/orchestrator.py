@@ -397,11 +397,12 @@ class Orchestrator:
         local = None
         if self.satellite:
             local = self.options.listen or [transport.free_local_endpoint()]
-        policy = None
-        if not self.satellite:
+        if self.satellite:
+            policy, warnings = acl.for_satellite(self.stack, self.options.connect, local)
+        else:
             policy, warnings = acl.for_run(self.stack)
-            for warning in warnings:
-                log.warning("%s", warning)
+        for warning in warnings:
+            log.warning("%s", warning)
         session = transport.router(
             zsec, listen=local, connect=self.options.connect, access_control=policy
         )

@@ -55,3 +55,24 @@ def test_hil_acl_prints_the_policy_a_run_would_use(tmp_path):
     assert policy == acl.policy(load(PROFILE))
     open_stack = run_hil("acl", "waypoints", cwd=tmp_path)
     assert open_stack.returncode == 0 and "no access control" in open_stack.stdout
+
+
+def test_a_satellites_router_keeps_the_rules_and_tells_the_primarys_link_by_protocol():
+    stack = load(PROFILE, {"zenoh.credentials": "secrets/credentials"})
+    policy, warnings = acl.for_satellite(stack, ["tls/10.0.0.1:7447"], ["tcp/127.0.0.1:7448"])
+    assert warnings == [] and policy is not None
+    assert acl.allowed_puts(policy, "navigation") == acl.allowed_puts(
+        acl.policy(stack), "navigation"
+    )
+    assert not acl.may_put(acl.allowed_puts(policy, "sensors"), "hil/sirene/thrusters/cmd")
+    primary = [s for s in policy["subjects"] if s["id"] == "primary"]
+    assert primary == [{"id": "primary", "link_protocols": ["tls"]}]
+    assert "link_protocols:tls allow ingress put" in acl.describe(policy)
+
+    shared, warnings = acl.for_satellite(stack, ["tcp/10.0.0.1:7447"], ["tcp/127.0.0.1:7448"])
+    assert shared is None
+    assert any("cannot tell the primary's messages from a local session's" in w for w in warnings)
+    assert acl.for_satellite(load(REPO / "configs" / "waypoints.yaml"), ["tls/h:1"], []) == (
+        None,
+        [],
+    )

@@ -153,12 +153,19 @@ def secure_client(
     return zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
 
 
-def secure_client_retrying(port: int, ca: Path, user: str, password: str, timeout: float = 30.0):
+def secure_client_retrying(
+    port: int,
+    ca: Path | None,
+    user: str,
+    password: str,
+    timeout: float = 30.0,
+    scheme: str = "tls",
+):
     """``secure_client`` retried until the router listens (for a stack that is starting)."""
     deadline = time.monotonic() + timeout
     while True:
         try:
-            return secure_client(port, ca, user, password)
+            return secure_client(port, ca, user, password, scheme)
         except zenoh.ZError:
             if time.monotonic() > deadline:
                 raise
