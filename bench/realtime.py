@@ -8,9 +8,10 @@ the run goes on; a process of several nodes, e.g. ``plant``, has a row of its ow
 
 Jitter is the wake-up lateness of each step against its absolute deadline (the period error):
 the tick's deadline plus its process's stagger and the node's phase in its process
-(runtime/executors/realtime.py; the phase column). Overruns are the ticks a process skipped
-because it woke a whole base period or more behind (a stall of the machine or a step longer
-than the period), counted for every node that was due in them, over the whole run.
+(runtime/executors/realtime.py; the phase column, each node's ``phase_s``). Overruns are the
+ticks a process skipped because it woke a whole base period or more behind (a stall of the
+machine or a step longer than the period), counted for every node that was due in them, over
+the whole run.
 Each node publishes one stats window per second of run time; the table gives the median over
 windows of the p50, the median and the worst window of the p99, and the largest lateness seen.
 CPU share is CPU seconds (user + system) per wall second of one core, over a window from 5 s
@@ -60,6 +61,7 @@ def summarize(stats: dict[str, list[dict]]) -> list[dict[str, Any]]:
                 "node": node,
                 "rate_hz": median(w["rate_hz"] for w in windows),
                 "period_hz": windows[-1].get("period_hz"),
+                "phase_ms": 1e3 * windows[-1].get("phase_s", 0.0),
                 "jitter_p50_ms": 1e3 * median(w.get("jitter_p50_s", 0.0) for w in windows),
                 "jitter_p99_ms": 1e3 * median(w.get("jitter_p99_s", 0.0) for w in windows),
                 "jitter_p99_worst_ms": 1e3 * max(w.get("jitter_p99_s", 0.0) for w in windows),
@@ -73,28 +75,6 @@ def summarize(stats: dict[str, list[dict]]) -> list[dict[str, Any]]:
             }
         )
     return rows
-
-
-def phases_ms(processes: str) -> dict[str, float]:
-    """The phase of each node [ms]: its process's stagger plus its phase in the process, as the
-    real-time executor computes them."""
-    from runtime.config import PER_NODE, load, per_node
-    from runtime.executors.realtime import phases, stagger
-    from runtime.node import NS
-
-    stack = load(ROOT / "configs" / f"{CONFIG}.yaml")
-    if processes == PER_NODE:
-        per_node(stack)
-    clock = stack.config["clock"]
-    groups = stack.processes()
-    wall_base_s = stack.base_period_ns() / NS
-    out = {}
-    for place, members in enumerate(groups.values()):
-        shift = stagger(place, len(groups), wall_base_s, clock["stagger"])
-        periods = [stack.nodes[name].period_ns for name in members]
-        in_process = phases(periods, 1.0, clock["slot"])
-        out.update(zip(members, (1e3 * (shift + p) for p in in_process), strict=True))
-    return out
 
 
 def measure(duration: float, processes: str = "config") -> dict[str, Any]:
@@ -125,10 +105,8 @@ def measure(duration: float, processes: str = "config") -> dict[str, Any]:
         raise RuntimeError(f"hil up exited {popen.returncode}:\n{output[-2000:]}")
     stats, meta = read_stats(path)
     rows = summarize(stats)
-    phase = phases_ms(processes)
     for row in rows:
         row.update(cpu.get(row["node"], {}))
-        row["phase_ms"] = phase.get(row["node"])
     named = {row["node"] for row in rows}
     for name in sorted(set(cpu) - named):  # a process of several nodes, the orchestrator...
         rows.append({"node": name, **cpu[name]})

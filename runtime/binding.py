@@ -416,6 +416,7 @@ class Binding:
             "step_p99_s": step99,
             "age_p50_s": age50,
             "age_p99_s": age99,
+            "phase_s": self.phase_s,
             "overruns": self.overruns,
             "rejects": self.rejects.total,
             "reject_detail": self.rejects.detail()[:256],

@@ -4,7 +4,8 @@ each process's ticks are staggered by its place in the run (``clock.stagger``).
 ``hil up demo --clock realtime`` with source, filter and sink in one process, a source that
 holds the CPU for 1.5 ms per step and ``clock.slot`` 3 ms: the filter (phase 3 ms of the 20 ms
 tick) and the sink (6 ms) report a wake-up lateness that does not hold the source's step, each
-still steps at its rate, after the source in the tick, and its data age counts its phase.
+still steps at its rate, after the source in the tick, its data age counts its phase, and its
+statistics carry the phase.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_pat
             f" overruns {windows[-1]['overruns']}"
         )
         assert rate == pytest.approx(windows[-1]["period_hz"]), lines[-1]
+        assert [w["phase_s"] for w in windows] == pytest.approx([phase[node]] * len(windows))
         assert windows[-1]["overruns"] <= 0.01 * windows[-1]["steps"], lines[-1]
     print("\n" + "\n".join(lines))
 
