@@ -403,9 +403,14 @@ class Orchestrator:
             policy, warnings = acl.for_run(self.stack)
         for warning in warnings:
             log.warning("%s", warning)
-        session = transport.router(
-            zsec, listen=local, connect=self.options.connect, access_control=policy
-        )
+        raised = realtime.raise_transport("hil up", self.stack.config["clock"])
+        try:
+            session = transport.router(
+                zsec, listen=local, connect=self.options.connect, access_control=policy
+            )
+        finally:
+            if raised:  # the router's threads keep it; the node processes start ordinary
+                realtime.ordinary()
         with session:
             live = session.liveliness().declare_subscriber(
                 keys.node_tokens(self.vehicle), self.health.on_token, history=True

@@ -38,6 +38,7 @@ from runtime import keys, transport
 from runtime.acl import RECORDER
 from runtime.codec import Registry, parse_attachment, peek_header
 from runtime.config import Stack
+from runtime.executors import realtime
 from runtime.mcap_log import McapLog
 from runtime.process import query_info
 
@@ -262,6 +263,7 @@ class Recorder:
 def run_recorder(stack: Stack, path: Path, connect: list[str] | None = None) -> int:
     """Entry point of ``hil record``: record until the orchestrator finishes the run."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    realtime.raise_transport(RECORDER, stack.config["clock"])  # its writer thread too
     with transport.client(stack.config["zenoh"], connect) as session:
         info = query_info(
             session,

@@ -46,8 +46,10 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
+from runtime.config import parse_clock
 from runtime.executors import (
     EXIT_MISSION_FAILED,
     EXIT_OK,
@@ -110,6 +112,35 @@ def raise_priority(name: str, priority: int) -> bool:
         return False
     log.info("%s: stepping under SCHED_FIFO %d", name, priority)
     return True
+
+
+def raise_transport(name: str, clock: Mapping[str, Any]) -> bool:
+    """In a real-time run whose nodes step under ``SCHED_FIFO`` (``clock.priority`` N), put the
+    calling thread of ``name`` (``hil up``, whose session is the router, or the recorder) under
+    ``SCHED_FIFO`` N - 1 (at least 1) before it opens its session, so that the Zenoh threads
+    the session starts inherit it: at ordinary priority they would lose the CPU to everything
+    else on the machine while the nodes wait on them through BLOCK. Below the nodes, so that
+    they never hold a step. Whether it got it (``ordinary`` returns the calling thread)."""
+    priority = int(clock["priority"])
+    if parse_clock(clock["mode"])[0] != "realtime" or priority <= 0:
+        return False
+    below = max(1, priority - 1)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(below))
+    except OSError as error:
+        log.warning(
+            "%s: SCHED_FIFO %d refused (%s): its transport runs under ordinary scheduling",
+            name, below, error.strerror,
+        )  # fmt: skip
+        return False
+    log.info("%s: transport under SCHED_FIFO %d, below the nodes' %d", name, below, priority)
+    return True
+
+
+def ordinary() -> None:
+    """Return the calling thread to ordinary scheduling (threads it starts later, and processes
+    it spawns, then start ordinary too)."""
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def wait_until(deadline_ns: float, stop: threading.Event, spin_ns: int) -> bool:

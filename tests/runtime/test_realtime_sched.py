@@ -6,6 +6,7 @@ a process whose steps outlast their period returns to ordinary scheduling), and
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -14,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hil_testkit import DEMO, REPO, LiveHil, listen, node_pid, wait_until_flowing
+from hil_testkit import DEMO, REPO, LiveHil, children_of, listen, node_pid, wait_until_flowing
 
 from runtime.executors.realtime import wait_until
 
@@ -29,6 +30,15 @@ def threads_of(pid: int) -> dict[int, tuple[int, int]]:
         fields = stat.rsplit(")", 1)[1].split()
         out[int(tid)] = (int(fields[38]), int(fields[37]))  # stat fields 41 and 40
     return out
+
+
+ZENOH_THREAD = re.compile(r"^(app|net|acc|tx|rx)-\d+$")
+"""Names of the threads of Zenoh's runtimes (/proc/<pid>/task/<tid>/comm)."""
+
+
+def comm(pid: int, tid: int) -> str:
+    """The name of thread ``tid`` of ``pid``."""
+    return Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
 
 
 def fifo_allowed() -> bool:
@@ -86,6 +96,38 @@ def test_a_process_whose_steps_outlast_their_period_returns_to_ordinary_scheduli
         up.kill()
     text = (tmp_path / "busy.mcap.logs" / "source.log").read_text()
     assert "behind its deadlines without a pause: back to ordinary scheduling" in text, text
+
+
+@pytest.mark.slow
+def test_the_router_and_the_recorder_run_just_below_the_nodes(tmp_path, port):
+    if not fifo_allowed():
+        pytest.skip("SCHED_FIFO is not allowed here")
+    up = LiveHil(
+        "up", str(DEMO), "--clock", "realtime", "--duration", "30",
+        "--record", str(tmp_path / "run.mcap"), "--set", "nodes.sink.stop_after=100000",
+        "--set", "clock.priority=12", *listen(port), cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        wait_until_flowing(port)
+        recorder = [pid for pid, argv in children_of(up.popen.pid).items() if "record" in argv]
+        assert len(recorder) == 1, children_of(up.popen.pid)
+        pids = {"hil up": up.popen.pid, "recorder": recorder[0]}
+        found = {name: threads_of(pid) for name, pid in pids.items()}
+        names = {name: {tid: comm(pid, tid) for tid in found[name]} for name, pid in pids.items()}
+        source = node_pid(up.popen.pid, "source")
+        assert source is not None, up.text()
+        found["source"] = threads_of(source)
+    finally:
+        up.kill()
+    for name in pids:  # Zenoh's threads: receiving, sending, accepting...
+        zenoh_threads = {
+            tid: sched for tid, sched in found[name].items() if ZENOH_THREAD.match(names[name][tid])
+        }
+        assert {names[name][t].split("-")[0] for t in zenoh_threads} >= {"rx", "tx"}, names
+        assert set(zenoh_threads.values()) == {(SCHED_FIFO, 11)}, (name, found[name])
+    assert found["source"][source] == (SCHED_FIFO, 12)  # a node process it started: its own
+    others = {sched for tid, sched in found["source"].items() if tid != source}
+    assert others == {(SCHED_OTHER, 0)}, found["source"]
 
 
 @pytest.mark.slow
