@@ -316,17 +316,29 @@ def cmd_acl(args: argparse.Namespace) -> int:
     from runtime import acl
 
     stack = load_stack(args)
-    policy, warnings = acl.for_run(stack)
+    if args.connect:  # a satellite's router: its own endpoints default as hil up's do
+        connect = args.connect.split(",")
+        listen = args.listen.split(",") if args.listen else ["tcp/127.0.0.1:0"]
+        policy, warnings = acl.for_satellite(stack, connect, listen)
+        where = f"a satellite's router (linked to {args.connect}, listening on {','.join(listen)})"
+    else:
+        policy, warnings = acl.for_run(stack)
+        where = "the router"
     for warning in warnings:
         print(f"warning: {warning}", file=sys.stderr)
     if policy is None:
         policy = stack.config["zenoh"]["router"].get("access_control")
         if policy is None:
-            print(f"{stack.name}: no zenoh.credentials: sessions do not log in, no access control")
+            if stack.config["zenoh"].get("credentials"):
+                print(f"{stack.name}: {where} enforces no access control (see the warning)")
+            else:
+                print(
+                    f"{stack.name}: no zenoh.credentials: sessions do not log in, no access control"
+                )
             return 0
-        print(f"{stack.name}: the hand-written zenoh.router.access_control")
+        print(f"{stack.name}: {where}: the hand-written zenoh.router.access_control")
     else:
-        print(f"{stack.name}: generated from the graph (every topic has one owner)")
+        print(f"{stack.name}: {where}: generated from the graph (every topic has one owner)")
     print(json.dumps(policy, indent=1) if args.json else acl.describe(policy))
     return 0
 
@@ -599,6 +611,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("acl", help="print the access-control policy a run would use")
     stack_args(p)
     p.add_argument("--json", action="store_true", help="the policy as Zenoh reads it")
+    p.add_argument(
+        "--connect",
+        metavar="ENDPOINTS",
+        help="print the policy of a satellite's router linked to these (hil up --connect)",
+    )
+    p.add_argument(
+        "--listen",
+        metavar="ENDPOINTS",
+        help="the satellite's own endpoints (default: a loopback tcp one, as hil up)",
+    )
     p.set_defaults(func=cmd_acl)
 
     p = sub.add_parser("recover", help="rewrite a run file cut short into a complete one")

@@ -76,3 +76,15 @@ def test_a_satellites_router_keeps_the_rules_and_tells_the_primarys_link_by_prot
         None,
         [],
     )
+
+
+def test_hil_acl_prints_what_a_satellites_router_would_enforce(tmp_path):
+    up = ["--connect", "tls/10.0.0.1:7447"]
+    as_json = run_hil("acl", str(PROFILE), *up, "--json", cwd=tmp_path)
+    assert as_json.returncode == 0, as_json.stderr
+    assert "a satellite's router (linked to tls/10.0.0.1:7447" in as_json.stdout
+    shown = json.loads(as_json.stdout.split("\n", 1)[1])
+    assert shown == acl.for_satellite(load(PROFILE), up[1:], ["tcp/127.0.0.1:0"])[0]
+    shared = run_hil("acl", str(PROFILE), "--connect", "tcp/10.0.0.1:7447", cwd=tmp_path)
+    assert shared.returncode == 0 and "enforces no access control" in shared.stdout
+    assert "both use tcp" in shared.stderr
