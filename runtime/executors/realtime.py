@@ -25,18 +25,20 @@ nodes' phases. Without it the first nodes of every process wake at the same inst
 them than there are cores, and a ``SCHED_FIFO`` thread does not preempt another of its
 priority: the last ones wait for the others' steps.
 
-The stepping thread, and it alone, asks for ``SCHED_FIFO`` at ``clock.priority`` (0, the
-default, does not ask: under load the router and the recorder, at ordinary priority, then hold
-real-time publishers back through BLOCK and the gain turns into stalls; opt in where they
-have the room), so that its wake-ups preempt ordinary work on the machine; Zenoh's threads and
-the stop callback keep ordinary scheduling. Where the system refuses (no
-``CAP_SYS_NICE``, no ``RLIMIT_RTPRIO``) the process steps at ordinary priority and says so in
-its log; a process whose steps keep it behind its deadlines for ``HOG_S`` returns to it.
-It sleeps until ``clock.spin`` (default 0.3 ms) before a deadline and watches the clock
-for the rest: the machine's wake-up latency (0.2-0.3 ms here, under ``SCHED_FIFO`` too) is
-spent before the deadline instead of after it. Inputs wait in Zenoh FIFOs that the stepping
-thread takes right before each step (``ProcessHost.drain``): no callback thread competes with a
-step, or with a wake-up, for the interpreter."""
+In a node process the stepping thread, and it alone, asks for ``SCHED_FIFO`` at
+``clock.priority`` N (0, the default, does not ask), so that its wake-ups preempt ordinary work
+on the machine; its Zenoh threads and the stop callback keep ordinary scheduling. The Zenoh
+threads of the router (``hil up``) and of the recorder run at N - 1 (``raise_transport``): the
+nodes wait on them through BLOCK. Priority is opt-in because on a 2-core host already loaded
+with real-time work the kernel's real-time throttling still stalls whole ticks. Where the
+system refuses (no ``CAP_SYS_NICE``, no ``RLIMIT_RTPRIO``) a process runs at ordinary priority
+and says so in its log; a node process whose steps keep it behind its deadlines for ``HOG_S``
+of CPU returns to ordinary priority. The stepping thread sleeps until ``clock.spin`` (default
+0.3 ms) before a deadline and watches the clock for the rest: the machine's wake-up latency
+(0.2-0.3 ms here, under ``SCHED_FIFO`` too) is spent before the deadline instead of after it.
+Inputs wait in Zenoh FIFOs that the stepping thread takes right before each step
+(``ProcessHost.drain``): no callback thread competes with a step, or with a wake-up, for the
+interpreter."""
 
 from __future__ import annotations
 
@@ -157,7 +159,7 @@ def wait_until(deadline_ns: float, stop: threading.Event, spin_ns: int) -> bool:
 def lower_priority(name: str, busy_s: float) -> bool:
     """Return the calling thread of process ``name`` to ordinary scheduling: it has stepped
     ``busy_s`` [s of CPU] behind its deadlines without a pause; False (no longer real time)."""
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    ordinary()
     log.warning(
         "%s: %.1f s of steps behind its deadlines without a pause: back to ordinary "
         "scheduling, so that the rest of the machine (the router, the recorder) still runs",
