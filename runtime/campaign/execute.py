@@ -29,6 +29,18 @@ PROJECT_ROOT = Path(__file__).resolve().parents[2]
 POLL_S = 0.5
 """How often the driver looks at the runs in flight for results and overruns [s]."""
 
+START_GRACE_S = 30.0
+"""How long a submitted run may take to start (a Ray worker to come up) before its time limit
+runs anyway [s]: the limit counts from the run's start, which its pid file marks."""
+
+
+def overran(now: float, submitted: float, started: float | None, time_limit: float) -> bool:
+    """Whether a run in flight has used up ``time_limit`` [s]: counted from its start
+    (``started``, when its pid file appeared), or, while it has not started, from
+    ``START_GRACE_S`` after it was submitted (all times monotonic [s])."""
+    since = started if started is not None else submitted + START_GRACE_S
+    return now - since > time_limit
+
 
 class Progress:
     """Runs done / failed / left, runs per minute and time left: a bar on a terminal, else lines."""
@@ -137,26 +149,33 @@ def run_on_ray(
         remote = ray.remote(num_cpus=1, max_retries=0)(_task)
         pending = deque(jobs)
         inflight: dict[Any, tuple[Job, float]] = {}
+        started: dict[Any, float] = {}
+        """When each run in flight began (its pid file appeared) [s, monotonic]."""
         try:
             while pending or inflight:
                 while pending and len(inflight) < slots:
                     job = pending.popleft()
+                    job.pid_file.unlink(missing_ok=True)  # a killed run's, left behind
                     ref = remote.remote(job_data(job), time_limit)
                     inflight[ref] = (job, time.monotonic())
                 ready, _ = ray.wait(list(inflight), num_returns=1, timeout=POLL_S)
                 for ref in ready:
-                    job, start = inflight.pop(ref)
+                    job, submitted = inflight.pop(ref)
+                    begun = started.pop(ref, submitted)
                     try:
                         on_row(ray.get(ref))
                     except ray.exceptions.RayError as error:
-                        on_row(error_row(job, _reason(error), time.monotonic() - start))
+                        on_row(error_row(job, _reason(error), time.monotonic() - begun))
                 now = time.monotonic()
-                for ref, (job, start) in list(inflight.items()):
-                    if now - start > time_limit:
+                for ref, (job, submitted) in list(inflight.items()):
+                    if ref not in started and job.pid_file.exists():
+                        started[ref] = now
+                    if overran(now, submitted, started.get(ref), time_limit):
                         ray.cancel(ref, force=True)
                         del inflight[ref]
+                        begun = started.pop(ref, submitted)
                         reason = f"killed: time limit {time_limit:g} s exceeded"
-                        on_row(error_row(job, reason, now - start))
+                        on_row(error_row(job, reason, now - begun))
         except KeyboardInterrupt:
             for ref, (job, _) in inflight.items():
                 ray.cancel(ref, force=True)

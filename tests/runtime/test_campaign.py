@@ -23,7 +23,7 @@ from hil_testkit import REPO, hil_argv, run_hil
 
 from runtime.campaign import spec as spec_mod
 from runtime.campaign.command import run_campaign
-from runtime.campaign.execute import ray_session
+from runtime.campaign.execute import START_GRACE_S, overran, ray_session
 from runtime.campaign.run import figure, stream_digest
 from runtime.cli import find_config, main
 from runtime.config import ConfigError
@@ -164,6 +164,15 @@ def test_a_failed_bound_a_killed_run_and_an_overrun_are_recorded(ray_address, tm
     overrun = rows[campaign.runs[3].id]
     assert overrun["result"] == "error"
     assert overrun["error"] == "killed: time limit 20 s exceeded"
+
+
+def test_a_runs_time_limit_counts_from_its_start_not_from_its_submission():
+    limit = 20.0
+    assert not overran(now=25.0, submitted=0.0, started=10.0, time_limit=limit)  # 15 s in
+    assert overran(now=30.5, submitted=0.0, started=10.0, time_limit=limit)
+    waiting = START_GRACE_S + limit  # never started: the limit runs after the grace
+    assert not overran(now=waiting - 0.5, submitted=0.0, started=None, time_limit=limit)
+    assert overran(now=waiting + 0.5, submitted=0.0, started=None, time_limit=limit)
 
 
 def test_resume_after_an_interrupt_runs_only_what_is_missing(ray_address, tmp_path, capfd):
