@@ -40,9 +40,8 @@ def short_positioning(folder: Path, backend: str, link: Path) -> Path:
     return path
 
 
-def start_up(path: Path, folder: Path) -> subprocess.Popen:
-    """``hil up`` of the stack at ``path``, its output captured."""
-    return subprocess.Popen(
+def run_up(path: Path, folder: Path, arm: bool) -> subprocess.CompletedProcess:
+    up = subprocess.Popen(
         [*hil_argv(), "up", str(path), "--no-record"],
         cwd=folder,
         stdout=subprocess.PIPE,
@@ -50,11 +49,16 @@ def start_up(path: Path, folder: Path) -> subprocess.Popen:
         stdin=subprocess.DEVNULL,
         text=True,
     )
-
-
-def finish(up: subprocess.Popen) -> subprocess.CompletedProcess:
-    """Wait for ``up`` to end (killing it after 90 s); what it printed."""
     try:
+        if arm:
+            armed = subprocess.run(
+                [*hil_argv(), "arm", str(path), "--timeout", "30"],
+                capture_output=True,
+                text=True,
+                timeout=40,
+                cwd=folder,
+            )
+            assert armed.returncode == 0, armed.stdout + armed.stderr
         out, _ = up.communicate(timeout=90)
     finally:
         if up.poll() is None:
@@ -66,25 +70,11 @@ def finish(up: subprocess.Popen) -> subprocess.CompletedProcess:
 @pytest.mark.slow
 def test_short_positioning_completes_on_the_serial_bridge_as_emulated(tmp_path):
     device = Device(tmp_path)
-    serial_stack = short_positioning(tmp_path, "serial", device.link)
-    ups = [start_up(serial_stack, tmp_path)]  # the two runs at once, each on its own port
     try:
-        ups.append(start_up(short_positioning(tmp_path, "emulated", device.link), tmp_path))
-        armed = subprocess.run(
-            [*hil_argv(), "arm", str(serial_stack), "--timeout", "30"],
-            capture_output=True,
-            text=True,
-            timeout=40,
-            cwd=tmp_path,
-        )
-        assert armed.returncode == 0, armed.stdout + armed.stderr
-        serial, emulated = (finish(up) for up in ups)
+        serial = run_up(short_positioning(tmp_path, "serial", device.link), tmp_path, arm=True)
     finally:
-        for up in ups:
-            if up.poll() is None:
-                up.kill()
-                up.wait()
         device.stop()
+    emulated = run_up(short_positioning(tmp_path, "emulated", device.link), tmp_path, arm=False)
     for run in (serial, emulated):
         assert run.returncode == 0, run.stdout[-3000:]
         assert "complete: within 2 m for 2 s" in run.stdout, run.stdout[-3000:]
