@@ -313,12 +313,12 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_acl(args: argparse.Namespace) -> int:
     """Print the access-control policy a run of the stack would use (runtime/acl.py)."""
-    from runtime import acl
+    from runtime import acl, transport
 
     stack = load_stack(args)
     if args.connect:  # a satellite's router: its own endpoints default as hil up's do
         connect = args.connect.split(",")
-        listen = args.listen.split(",") if args.listen else ["tcp/127.0.0.1:0"]
+        listen = args.listen.split(",") if args.listen else [transport.free_local_endpoint()]
         policy, warnings = acl.for_satellite(stack, connect, listen)
         where = f"a satellite's router (linked to {args.connect}, listening on {','.join(listen)})"
     else:

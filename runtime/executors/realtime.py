@@ -98,18 +98,27 @@ def stagger(place: int, count: int, wall_base_s: float, stagger_s: float) -> flo
     return place * min(stagger_s, STAGGER_SPREAD * wall_base_s / max(count, 1))
 
 
+def _fifo(priority: int) -> str | None:
+    """Put the calling thread under ``SCHED_FIFO`` at ``priority``; None, or why the system
+    refused (no ``CAP_SYS_NICE``, no ``RLIMIT_RTPRIO``)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        return error.strerror
+    return None
+
+
 def raise_priority(name: str, priority: int) -> bool:
     """Put the calling thread of process ``name`` under ``SCHED_FIFO`` at ``priority`` (0:
     leave it) and log what it steps under; whether it got it."""
     if priority <= 0:
         log.info("%s: stepping under ordinary scheduling (clock.priority 0)", name)
         return False
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as error:
+    refused = _fifo(priority)
+    if refused:
         log.warning(
             "%s: SCHED_FIFO %d refused (%s): stepping under ordinary scheduling, with more "
-            "jitter (clock.priority: 0 does not ask)", name, priority, error.strerror,
+            "jitter (clock.priority: 0 does not ask)", name, priority, refused,
         )  # fmt: skip
         return False
     log.info("%s: stepping under SCHED_FIFO %d", name, priority)
@@ -127,12 +136,11 @@ def raise_transport(name: str, clock: Mapping[str, Any]) -> bool:
     if parse_clock(clock["mode"])[0] != "realtime" or priority <= 0:
         return False
     below = max(1, priority - 1)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(below))
-    except OSError as error:
+    refused = _fifo(below)
+    if refused:
         log.warning(
             "%s: SCHED_FIFO %d refused (%s): its transport runs under ordinary scheduling",
-            name, below, error.strerror,
+            name, below, refused,
         )  # fmt: skip
         return False
     log.info("%s: transport under SCHED_FIFO %d, below the nodes' %d", name, below, priority)
@@ -199,10 +207,11 @@ def serve(host: ProcessHost) -> None:
             if k % n:
                 continue
             deadline = tick + offset
-            if deadline > time.time_ns():
-                idle_cpu = time.thread_time_ns()
-            elif real_time and (busy := time.thread_time_ns() - idle_cpu) > HOG_S * NS:
-                real_time = lower_priority(host.name, busy / NS)
+            if real_time:  # the hog guard: CPU time is a system call, so only under FIFO
+                if deadline > time.time_ns():
+                    idle_cpu = time.thread_time_ns()
+                elif (busy := time.thread_time_ns() - idle_cpu) > HOG_S * NS:
+                    real_time = lower_priority(host.name, busy / NS)
             if wait_until(deadline, host.stop, spin_ns):
                 return
             lateness = (time.time_ns() - deadline) / NS
