@@ -25,6 +25,7 @@ TICK_S = 0.02
 
 
 @pytest.mark.slow
+@pytest.mark.timing
 def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_path, port):
     out = tmp_path / "phases.mcap"
     done = run_hil(

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timing]
 
 DURATION_S = 20
 RATE_HZ = 50

@@ -62,6 +62,7 @@ def scheduling_of_nodes(tmp_path, port, *settings: str) -> dict[str, tuple[int, 
 
 
 @pytest.mark.slow
+@pytest.mark.exclusive_cpu
 def test_only_the_stepping_thread_runs_under_sched_fifo(tmp_path, port):
     if not fifo_allowed():
         pytest.skip("SCHED_FIFO is not allowed here")
@@ -74,6 +75,7 @@ def test_only_the_stepping_thread_runs_under_sched_fifo(tmp_path, port):
 
 
 @pytest.mark.slow
+@pytest.mark.exclusive_cpu
 def test_a_process_whose_steps_outlast_their_period_returns_to_ordinary_scheduling(tmp_path, port):
     if not fifo_allowed():
         pytest.skip("SCHED_FIFO is not allowed here")
@@ -99,6 +101,7 @@ def test_a_process_whose_steps_outlast_their_period_returns_to_ordinary_scheduli
 
 
 @pytest.mark.slow
+@pytest.mark.exclusive_cpu
 def test_the_router_and_the_recorder_run_just_below_the_nodes(tmp_path, port):
     if not fifo_allowed():
         pytest.skip("SCHED_FIFO is not allowed here")

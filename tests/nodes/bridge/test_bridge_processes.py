@@ -67,6 +67,7 @@ def hil(*args: str, cwd: Path) -> subprocess.Popen:
     )
 
 
+@pytest.mark.timing
 def test_watchdog_estop_and_ctrl_c_at_the_device(tmp_path):
     device = Device(tmp_path)
     port = free_port()

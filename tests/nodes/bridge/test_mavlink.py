@@ -128,6 +128,7 @@ def test_the_default_pilot_map_would_roll_the_vehicle_so_the_bridge_refuses_to_a
         peer.close()
 
 
+@pytest.mark.timing
 def test_a_dead_bridge_stops_the_thrust_at_the_motors_within_the_watchdog():
     port = free_udp_port()
     driver = mavlink_driver(port)

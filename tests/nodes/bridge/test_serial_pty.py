@@ -48,6 +48,7 @@ def test_thrust_commands_arrive_with_mapped_setpoints(device, setpoint):
     assert state["thrust"] == pytest.approx(thrust, abs=15.0)
 
 
+@pytest.mark.timing
 def test_estop_zeroes_within_one_period(device):
     driver = armed_driver(device, [400.0, 400.0])
     pressed: list[int] = []
