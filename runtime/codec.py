@@ -137,6 +137,16 @@ def encode_plain(message: dict) -> bytes:
     return _fast_encode(message)
 
 
+def _envelope(payload: dict, t_ns: int, seq: int) -> dict:
+    """``payload`` with ``stamp`` (of ``t_ns``) and ``seq`` first; where the payload had its
+    own stamp or seq, ours win."""
+    stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+    message = {"stamp": stamp, "seq": seq, **payload}
+    if len(message) != len(payload) + 2:
+        message["stamp"], message["seq"] = stamp, seq
+    return message
+
+
 def private_copy(message: dict) -> dict:
     """A deep copy of a plain message, for a reader that must not share another's view."""
     return msgspec.to_builtins(message)
@@ -189,14 +199,7 @@ class Registry:
 
     def message(self, kind: MessageType, payload: dict, t_ns: int, seq: int) -> dict:
         """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
-        if not kind.envelope:
-            return payload
-        sec, nsec = divmod(t_ns, NS)
-        stamp = {"sec": sec, "nsec": nsec}
-        message = {"stamp": stamp, "seq": seq, **payload}
-        if len(message) != len(payload) + 2:  # the payload had its own stamp or seq: ours win
-            message["stamp"], message["seq"] = stamp, seq
-        return message
+        return _envelope(payload, t_ns, seq) if kind.envelope else payload
 
     def checked(self, type_name: str, payload: dict, t_ns: int, seq: int) -> dict | None:
         """The message as a private tree of plain values that a reader would decode, when the
@@ -211,13 +214,14 @@ class Registry:
             return check
         kind = self.types[type_name]
         fast = kind.fast
-        envelope = self.message
+        envelope = kind.envelope
 
         def check(payload: dict, t_ns: int, seq: int) -> dict | None:
             if fast is None:
                 return None
+            message = _envelope(payload, t_ns, seq) if envelope else payload
             try:
-                message = _to_builtins(envelope(kind, payload, t_ns, seq), enc_hook=_plain)
+                message = _to_builtins(message, enc_hook=_plain)
                 _convert(message, fast)
             except _FAST_ERRORS:
                 return None
@@ -238,8 +242,7 @@ class Registry:
 
         msgspec writes NaN and inf as ``null``, and no schema admits a null: bytes without one
         held neither and are final; the others (a null, or a string holding the word) take the
-        reference encoder, which raises on NaN/inf. The envelope is built in line, as
-        ``message`` builds it."""
+        reference encoder, which raises on NaN/inf."""
         encode = self._encoders.get(type_name)
         if encode is not None:
             return encode
@@ -247,13 +250,7 @@ class Registry:
         envelope = kind.envelope
 
         def encode(payload: dict, t_ns: int, seq: int) -> bytes:
-            if envelope:
-                stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
-                message = {"stamp": stamp, "seq": seq, **payload}
-                if len(message) != len(payload) + 2:  # the payload had its own: ours win
-                    message["stamp"], message["seq"] = stamp, seq
-            else:
-                message = payload
+            message = _envelope(payload, t_ns, seq) if envelope else payload
             try:
                 data = _fast_encode(message)
             except _FAST_ERRORS:

@@ -325,5 +325,6 @@ def _fast_object(schema: dict, name: str, strict: bool = False) -> Any:
         fields,
         rename=rename,
         kw_only=True,
+        gc=False,  # built from parsed data, which holds no cycles: not tracked, made faster
         forbid_unknown_fields=strict or schema.get("additionalProperties", True) is False,
     )
