@@ -126,6 +126,8 @@ class Driver:
         self.inputs: dict[str, list[dict]] = {topic: [] for topic in self.node.inputs}
         self.seq = 0
         self.outputs: list[dict] = []
+        self.lateness: list[float] = []
+        """Wall time [s] by which step k started after its deadline (this loop's own jitter)."""
 
     def message(self, topic: str, payload: dict, t_ns: int | None = None) -> int:
         """Hand in ``payload`` on ``topic`` stamped now (or at wall time ``t_ns``)."""
@@ -156,6 +158,7 @@ class Driver:
                 topic: next((m for m in reversed(ms) if self.node.stamp_time(m) < t), None)
                 for topic, ms in self.inputs.items()
             }
+            self.lateness.append(max(0.0, (time.time_ns() - deadline) / NS))
             out = self.node.step(t, visible)
             self.outputs.append(out)
             self.k += 1
