@@ -163,6 +163,7 @@ def test_hil_fault_at_run_time(tmp_path):
         asked = time.time_ns()
         ok = run_hil("fault", "sensors", "off", "--target", "position", "--duration", "1.5", *ep,
                      cwd=tmp_path)  # fmt: skip
+        answered = time.time_ns()
         bad_node = run_hil("fault", "sonar", "off", "--target", "x", *ep, cwd=tmp_path)
         bad_target = run_hil("fault", "sensors", "stuck", "--target", "sonar", *ep, cwd=tmp_path)
         code = up.wait(timeout=60)
@@ -176,7 +177,9 @@ def test_hil_fault_at_run_time(tmp_path):
     epoch = int(rec.metadata["run"]["epoch_ns"])
     (command, _) = rec.decoded("faults/inject/sensors")
     start = command["fault"]["start"]
-    assert abs(start - (asked - epoch) / NS) < 1.0
+    # scheduled when the orchestrator took the request: after the command was run, before it
+    # answered (however long the command took to start on a loaded host)
+    assert (asked - epoch) / NS - 0.001 <= start <= (answered - epoch) / NS + 0.001, start
     events = [e for m in rec.decoded("faults/events/sensors") for e in m["events"]]
     kinds = [(e["fault"], e["event"], e["source"]) for e in events]
     assert sorted(kinds) == [
