@@ -1,7 +1,11 @@
 """Fanning the runs of a campaign out: one Ray task per run (a local Ray started here, or a
 cluster joined with an address), or, without Ray and with one worker, one run after another in
 this process. A run that raises, overruns its time limit or whose worker dies is an error row
-with the reason; the campaign goes on. Ctrl-C cancels what is in flight and keeps what finished.
+with the reason; the campaign goes on. Ctrl-C stops what is in flight and keeps what finished.
+With a Ray of the command's own, the runs in flight on this host are killed and the session's
+end ends the others; they are not cancelled through Ray, whose task manager can abort the
+command when a task's reply races its cancel ("Tried to complete task that was not pending",
+Ray 2.61). A Ray session that the caller holds goes on, so there each task is cancelled.
 """
 
 from __future__ import annotations
@@ -32,6 +36,10 @@ POLL_S = 0.5
 START_GRACE_S = 30.0
 """How long a submitted run may take to start (a Ray worker to come up) before its time limit
 runs anyway [s]: the limit counts from the run's start, which its pid file marks."""
+
+INTERRUPT_WAIT_S = 5.0
+"""After Ctrl-C, how long [s] the command waits for the runs it killed to be gone before it
+reads what finished."""
 
 
 def overran(now: float, submitted: float, started: float | None, time_limit: float) -> bool:
@@ -145,6 +153,8 @@ def run_on_ray(
     """Every job as a Ray task, at most one per slot in flight; False if interrupted."""
     import ray
 
+    owned = not ray.is_initialized()
+    """Whether the session is this call's own: its shutdown then ends every task in flight."""
     with ray_session(workers, address) as slots:
         remote = ray.remote(num_cpus=1, max_retries=0)(_task)
         pending = deque(jobs)
@@ -177,13 +187,47 @@ def run_on_ray(
                         reason = f"killed: time limit {time_limit:g} s exceeded"
                         on_row(error_row(job, reason, now - begun))
         except KeyboardInterrupt:
-            for ref, (job, _) in inflight.items():
-                ray.cancel(ref, force=True)
+            jobs_in_flight = [job for job, _ in inflight.values()]
+            if owned:  # the runs here killed, its end ends the others: none finishes later
+                killed = kill_local_runs(jobs_in_flight)
+                ray.shutdown()
+                wait_gone(killed, INTERRUPT_WAIT_S)
+            else:  # the caller's Ray goes on: stop what this campaign started
+                for ref in inflight:
+                    ray.cancel(ref, force=True)
+            for job in jobs_in_flight:
                 row = finished_row(job)  # it may have finished as the interrupt came
                 if row is not None:
                     on_row(row)
             return False
     return True
+
+
+def kill_local_runs(jobs: Iterable[Job]) -> list[int]:
+    """Kill the Ray workers on this host that run ``jobs`` (a started run's pid file names its
+    worker, whose process title is ``ray::_task``); the pids killed. Ray sees a worker that
+    died, as when one crashes; a run on another host is left to the end of the session."""
+    title = f"ray::{_task.__name__}".encode()
+    killed = []
+    for job in jobs:
+        try:
+            pid = int(job.pid_file.read_text())
+            with open(f"/proc/{pid}/cmdline", "rb") as stream:
+                if not stream.read().startswith(title):
+                    continue
+            os.kill(pid, signal.SIGKILL)
+        except (OSError, ValueError):  # not started, already ended, or not ours
+            continue
+        killed.append(pid)
+    return killed
+
+
+def wait_gone(pids: Iterable[int], timeout: float) -> None:
+    """Until none of ``pids`` exists any more, or ``timeout`` [s] has passed."""
+    deadline = time.monotonic() + timeout
+    for pid in pids:
+        while os.path.exists(f"/proc/{pid}") and time.monotonic() < deadline:
+            time.sleep(0.05)
 
 
 class _Overrun(Exception):

@@ -23,8 +23,8 @@ from hil_testkit import REPO, hil_argv, run_hil
 
 from runtime.campaign import spec as spec_mod
 from runtime.campaign.command import run_campaign
-from runtime.campaign.execute import START_GRACE_S, overran, ray_session
-from runtime.campaign.run import figure, stream_digest
+from runtime.campaign.execute import START_GRACE_S, kill_local_runs, overran, ray_session
+from runtime.campaign.run import Job, figure, stream_digest
 from runtime.cli import find_config, main
 from runtime.config import ConfigError
 
@@ -175,6 +175,48 @@ def test_a_runs_time_limit_counts_from_its_start_not_from_its_submission():
     assert overran(now=waiting + 0.5, submitted=0.0, started=None, time_limit=limit)
 
 
+def test_an_interrupt_kills_only_the_workers_of_its_runs(tmp_path):
+    """A pid file names a process: it is killed only when its title is a Ray worker's running
+    a campaign task (the pid of a run on another host may be anything here)."""
+    (tmp_path / "runs").mkdir()
+    worker = subprocess.Popen(["bash", "-c", "exec -a ray::_task sleep 60"])
+    other = subprocess.Popen(["sleep", "60"])
+    jobs = []
+    for name, proc in (("ours", worker), ("other", other), ("unstarted", None)):
+        job = Job(name, "demo", {}, 1, 0, "spec.yaml", {}, str(tmp_path))
+        if proc is not None:
+            deadline = time.monotonic() + 5
+            while proc is worker and not Path(f"/proc/{proc.pid}/cmdline").read_bytes().startswith(
+                b"ray::"
+            ):
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+            job.pid_file.write_text(str(proc.pid))
+        jobs.append(job)
+    try:
+        assert kill_local_runs(jobs) == [worker.pid]
+        assert worker.wait(timeout=5) == -signal.SIGKILL
+        assert other.poll() is None  # not a campaign task: left alone
+    finally:
+        worker.kill()
+        other.kill()
+        worker.wait()
+        other.wait()
+
+
+def pids_in_flight(runs: Path) -> dict[str, int]:
+    """The process of each run that has started and not ended (its pid file), by run id."""
+    out = {}
+    for path in runs.glob("*.pid"):
+        try:
+            text = path.read_text()
+        except FileNotFoundError:  # it ended as we looked
+            continue
+        if text:
+            out[path.stem] = int(text)
+    return out
+
+
 def test_resume_after_an_interrupt_runs_only_what_is_missing(ray_address, tmp_path, capfd):
     out = tmp_path / "out"
     runs = out / "runs"
@@ -189,9 +231,15 @@ def test_resume_after_an_interrupt_runs_only_what_is_missing(ray_address, tmp_pa
     while time.monotonic() < deadline and not list(runs.glob("*.json")):
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
+    in_flight = pids_in_flight(runs)
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
+    deadline = time.monotonic() + 10
+    for run, pid in in_flight.items():  # the interrupt ended the runs in flight
+        while Path(f"/proc/{pid}").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not Path(f"/proc/{pid}").exists(), f"run {run} still running (pid {pid})"
     assert "interrupted" in (out / "report.md").read_text()
     before = {p.stem: p.stat().st_mtime_ns for p in runs.glob("*.json")}
     kept = read_rows(out)
