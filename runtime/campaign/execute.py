@@ -5,7 +5,8 @@ with the reason; the campaign goes on. Ctrl-C stops what is in flight and keeps 
 With a Ray of the command's own, the runs in flight on this host are killed and the session's
 end ends the others; they are not cancelled through Ray, whose task manager can abort the
 command when a task's reply races its cancel ("Tried to complete task that was not pending",
-Ray 2.61). A Ray session that the caller holds goes on, so there each task is cancelled.
+Ray 2.61). A Ray session that the caller holds goes on, so there each task is cancelled. A run
+over its time limit is killed the same way when it runs on this host, else cancelled.
 """
 
 from __future__ import annotations
@@ -181,7 +182,8 @@ def run_on_ray(
                     if ref not in started and job.pid_file.exists():
                         started[ref] = now
                     if overran(now, submitted, started.get(ref), time_limit):
-                        ray.cancel(ref, force=True)
+                        if not kill_local_runs([job]):  # not started, or on another host
+                            ray.cancel(ref, force=True)
                         del inflight[ref]
                         begun = started.pop(ref, submitted)
                         reason = f"killed: time limit {time_limit:g} s exceeded"
