@@ -219,8 +219,8 @@ class Registry:
         def check(payload: dict, t_ns: int, seq: int) -> dict | None:
             if fast is None:
                 return None
-            message = _envelope(payload, t_ns, seq) if envelope else payload
             try:
+                message = _envelope(payload, t_ns, seq) if envelope else payload
                 message = _to_builtins(message, enc_hook=_plain)
                 _convert(message, fast)
             except _FAST_ERRORS:
