@@ -242,6 +242,13 @@ def test_bad_outputs_in_process_are_counted_as_over_the_wire(bindings):
     assert a.buffers[topic].latest_before(10**12) is None
 
 
+@pytest.mark.parametrize("payload", [[1.0], "value", None, 0.5])
+def test_an_output_that_is_not_an_object_is_refused_by_the_check_not_raised(payload):
+    """The fast check only says no; what happens next is the encoder's to decide."""
+    registry = Registry()
+    assert registry.checked("demo.Signal", payload, 10**9, 0) is None
+
+
 def test_a_wire_topic_read_twice_in_one_process_is_checked_and_kept_by_each_reader(bindings):
     """Over Zenoh (one real session, local delivery): both readers keep the bytes and decode
     only what they read, each its own copy; a bad message is counted by both."""
