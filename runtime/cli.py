@@ -82,6 +82,11 @@ probability = _number(float, 0.0, 1.0, "a probability in [0, 1]")
 """argparse type: a probability."""
 
 
+def _csv(value: str | None) -> list[str] | None:
+    """A comma-separated option (``--connect a,b``) as its list; None when not given."""
+    return value.split(",") if value else None
+
+
 def shipped_configs() -> dict[str, Path]:
     """Stack files that ship with auv-hil, by name (file stem)."""
     root = Path(str(resources.files("configs")))
@@ -128,7 +133,7 @@ def load_stack(args: argparse.Namespace, identity: str | None = None) -> Stack:
     if getattr(args, "clock", None):
         overrides["clock.mode"] = args.clock
     if getattr(args, "listen", None):
-        overrides["zenoh.listen"] = args.listen.split(",")
+        overrides["zenoh.listen"] = _csv(args.listen)
     stack = config_mod.load(find_config(args.config), overrides)
     for warning in stack.warnings:
         log.warning("config: %s", warning)
@@ -244,9 +249,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         clock=stack.config["clock"]["mode"],
         duration=duration,
         record=path,
-        only=args.only.split(",") if args.only else None,
-        connect=args.connect.split(",") if args.connect else None,
-        listen=args.listen.split(",") if args.listen else None,
+        only=_csv(args.only),
+        connect=_csv(args.connect),
+        listen=_csv(args.listen),
         epoch_ns=args.epoch_ns,
         status_period=args.status_period,
         log_dir=logs,
@@ -293,7 +298,7 @@ def cmd_node(args: argparse.Namespace) -> int:
                           f"(have: {sorted(stack.nodes)})")  # fmt: skip
     else:
         name, nodes = args.name, [args.name]
-    return run_process(stack, name, nodes, args.connect.split(",") if args.connect else None)
+    return run_process(stack, name, nodes, _csv(args.connect))
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -301,7 +306,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     from runtime.recorder import RECORDER, run_recorder
 
     stack = load_stack(args, identity=RECORDER)
-    return run_recorder(stack, Path(args.out), args.connect.split(",") if args.connect else None)
+    return run_recorder(stack, Path(args.out), _csv(args.connect))
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -317,8 +322,8 @@ def cmd_acl(args: argparse.Namespace) -> int:
 
     stack = load_stack(args)
     if args.connect:  # a satellite's router: its own endpoints default as hil up's do
-        connect = args.connect.split(",")
-        listen = args.listen.split(",") if args.listen else [transport.free_local_endpoint()]
+        connect = _csv(args.connect)
+        listen = _csv(args.listen) or [transport.free_local_endpoint()]
         policy, warnings = acl.for_satellite(stack, connect, listen)
         where = f"a satellite's router (linked to {args.connect}, listening on {','.join(listen)})"
     else:
@@ -382,7 +387,7 @@ def tool_client(section: dict, connect: str | None) -> zenoh.Session:
     from runtime import transport
 
     timeout = transport.connect_timeout(TOOL_CONNECT_TIMEOUT_S)
-    return transport.client(section, connect.split(",") if connect else None, timeout=timeout)
+    return transport.client(section, _csv(connect), timeout=timeout)
 
 
 def _tool_session(args: argparse.Namespace):

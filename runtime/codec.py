@@ -197,10 +197,6 @@ class Registry:
         except KeyError:
             raise KeyError(f"unknown message type {name!r} (known: {sorted(self.types)})") from None
 
-    def message(self, kind: MessageType, payload: dict, t_ns: int, seq: int) -> dict:
-        """``payload`` with ``stamp`` and ``seq`` first (for types with an envelope)."""
-        return _envelope(payload, t_ns, seq) if kind.envelope else payload
-
     def checked(self, type_name: str, payload: dict, t_ns: int, seq: int) -> dict | None:
         """The message as a private tree of plain values that a reader would decode, when the
         fast check passes; None when it does not (``encode`` then decides what happens)."""

@@ -164,16 +164,15 @@ def wait_until(deadline_ns: float, stop: threading.Event, spin_ns: int) -> bool:
     return False
 
 
-def lower_priority(name: str, busy_s: float) -> bool:
+def lower_priority(name: str, busy_s: float) -> None:
     """Return the calling thread of process ``name`` to ordinary scheduling: it has stepped
-    ``busy_s`` [s of CPU] behind its deadlines without a pause; False (no longer real time)."""
+    ``busy_s`` [s of CPU] behind its deadlines without a pause."""
     ordinary()
     log.warning(
         "%s: %.1f s of steps behind its deadlines without a pause: back to ordinary "
         "scheduling, so that the rest of the machine (the router, the recorder) still runs",
         name, busy_s,
     )  # fmt: skip
-    return False
 
 
 def serve(host: ProcessHost) -> None:
@@ -211,7 +210,8 @@ def serve(host: ProcessHost) -> None:
                 if deadline > time.time_ns():
                     idle_cpu = time.thread_time_ns()
                 elif (busy := time.thread_time_ns() - idle_cpu) > HOG_S * NS:
-                    real_time = lower_priority(host.name, busy / NS)
+                    lower_priority(host.name, busy / NS)
+                    real_time = False
             if wait_until(deadline, host.stop, spin_ns):
                 return
             lateness = (time.time_ns() - deadline) / NS
