@@ -93,3 +93,15 @@ def wrap(angle: float) -> float:
 def unwrap(angle: float, previous: float) -> float:
     """``angle`` moved by whole turns to lie within pi of ``previous`` (a continuous signal)."""
     return previous + math.remainder(angle - previous, math.tau)
+
+
+REASON_MAX = 1000
+"""Longest ``reason`` on bridge/status and mission/status (their schemas' maxLength): room for
+every sentence the nodes write in full."""
+
+
+def clip_words(text: str, limit: int = REASON_MAX) -> str:
+    """``text`` within ``limit`` characters, cut at a word boundary (never mid-word) if at all."""
+    if len(text) <= limit:
+        return text
+    return text[: limit - 4].rsplit(" ", 1)[0] + " ..."

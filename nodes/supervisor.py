@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from nodes.common import number, rate
+from nodes.common import clip_words, number, rate
 from nodes.math.switching import Switching
 from nodes.report import mission_figures, summary_lines
 from runtime import keys
@@ -188,7 +188,7 @@ class Supervisor(Node):
             },
             "mission/status": {
                 "state": self.state,
-                "reason": reason[:200],
+                "reason": clip_words(reason),
                 "sigma": i,
                 "distance": distance,
                 "reached": list(self.reached),

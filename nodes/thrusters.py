@@ -35,7 +35,7 @@ from nodes.bridge.backend import HARDWARE, BackendTelemetry, make_backend
 from nodes.bridge.mavlink_backend import MAVLINK_SCHEMA
 from nodes.bridge.serial_backend import SERIAL_SCHEMA
 from nodes.bridge.thrustmap import MAP_SCHEMA
-from nodes.common import number, rate, vehicle_params
+from nodes.common import clip_words, number, rate, vehicle_params
 from nodes.faults import THRUSTER_FAULTS, ThrusterFaults
 from nodes.math import thrusters as thr
 from runtime.config import parse_clock
@@ -160,6 +160,7 @@ class Thrusters(Node):
         elif (why := self.backend.not_ready()) is not None:
             self.reason = f"arm refused: {why}"
             self.refusal = "" if self.backend.checking() else why
+            log.warning("%s: %s", self.name, self.reason)
         elif not self.armed:
             log.info("%s: armed at t = %.3f s by %s", self.name, t, message["source"])
             self.refusal = ""
@@ -260,7 +261,7 @@ class Thrusters(Node):
             }
         }
         state = self._state(estop)
-        key = (state, self.reason[:200], tel.armed, watchdog, tuple(tel.faults))
+        key = (state, clip_words(self.reason), tel.armed, watchdog, tuple(tel.faults))
         if key != self.last_status or self.due(t, self.params["status_rate"]):
             self.last_status = key
             status = self._status(tel, estop, watchdog, state)
@@ -285,8 +286,8 @@ class Thrusters(Node):
         return {
             "backend": self.backend_name,
             "state": self._state(estop) if state is None else state,
-            "reason": self.reason[:200],
-            "refusal": self.refusal[:200],
+            "reason": clip_words(self.reason),
+            "refusal": clip_words(self.refusal),
             "connected": self.connected,
             "armed": self.armed,
             "device_armed": tel.armed,

@@ -3,29 +3,31 @@
 The bridge is the autopilot's ground station (system ``source_system``, default 255: ArduSub
 takes RC overrides and MANUAL_CONTROL only from its GCS id, ``MAV_GCS_SYSID``, called
 ``SYSID_MYGCS`` before ArduPilot 4.7). Two ways to move the thrusters (``output``), both
-documented in docs/thruster-protocol.md:
+documented, with what real ArduSub does at its motors, in docs/thruster-protocol.md:
 
-- ``passthrough`` (default): RC_CHANNELS_OVERRIDE carries the thrust map's pulse width [µs] on
-  one RC channel per thruster (``channels``), which the autopilot copies to the thruster's
-  output with ``SERVOn_FUNCTION = 50 + channel`` (RCINn). The channels must not be pilot
-  inputs of ArduSub's mixer (``RCMAP_*``; by default RC1 pitch, RC2 roll, RC3 throttle, RC4
-  yaw, RC5 forward, RC6 lateral), or every thrust command also rolls or pitches the vehicle.
-  The shipped layout keeps the thrusters on RC1/RC2 and moves pitch and roll to RC7/RC8
-  (``RCMAP_PITCH = 7``, ``RCMAP_ROLL = 8``): RC1-RC6 are what ArduSub's pilot-input failsafe
-  sets to 1500 µs, so a dead bridge's thrust stops at the motors after ``FS_PILOT_TIMEOUT``.
-  Every other channel is UINT16_MAX (leave alone); channels above 8 need MAVLink 2.
-- ``manual_control``: MANUAL_CONTROL x (surge) and r (yaw) in [-1000, 1000], z = 500 (no
-  heave), and ArduSub's own mixer allocates to its motors (``SERVOn_FUNCTION`` 33-44).
+- ``manual_control`` (default): MANUAL_CONTROL x (surge) and r (yaw) to ArduSub's own mixer on
+  the SimpleROV-3 frame (``FRAME_CONFIG = 4``: motor 2 the left thruster, motor 1 the right,
+  motor 3 vertical and left at neutral). The bridge inverts ArduSub's chain (pilot gain,
+  ``ACRO_YAW_P``, the frame's factors, ``MOT_n_DIRECTION``, ``MOT_PWM_MIN``/``MAX``) so that
+  each motor gets the thrust map's pulse width. If the bridge dies, ArduSub's pilot-input
+  failsafe (no receiver) or the lapse of the overrides to the receiver's sticks (receiver)
+  neutralises the motors: this mode is safe with and without an RC receiver.
+- ``passthrough``: RC_CHANNELS_OVERRIDE carries the thrust map's pulse width [µs] on one RC
+  channel per thruster (``channels``), copied to the thruster's output by ``SERVOn_FUNCTION =
+  50 + channel`` (RCINn). The channels must not be pilot inputs (``RCMAP_*``). A lapsed
+  override falls back to the RC receiver; with no receiver it keeps its last value, and
+  ArduSub's failsafe neutralises only the ``RCMAP_*`` channels, so this mode refuses to arm
+  when ArduSub reports no receiver (RC_CHANNELS with 0 channels).
 
-At each connection the backend reads back what it depends on (``SERVOn_FUNCTION`` of its
-outputs, the GCS id, ``RCMAP_*``, ``FS_PILOT_INPUT``), sets ``FS_PILOT_TIMEOUT`` and
-``RC_OVERRIDE_TIME`` to the node's watchdog, and until all of that holds refuses to arm with
-a sentence naming the parameter and its value. Arm and disarm go by COMMAND_LONG
-MAV_CMD_COMPONENT_ARM_DISARM; a COMMAND_ACK other than ACCEPTED is a refusal, reported with
-the autopilot's STATUSTEXT ("PreArm: ..."). Telemetry: SERVO_OUTPUT_RAW of ``servo_outputs``
-through the inverse map, HEARTBEAT ``base_mode & MAV_MODE_FLAG_SAFETY_ARMED``; the link is up
-while autopilot heartbeats arrive within ``link_timeout``; the bridge's own HEARTBEAT
-(MAV_TYPE_GCS) every ``heartbeat_period`` feeds ArduSub's GCS failsafe.
+At each connection the backend asks for the telemetry it needs (REQUEST_DATA_STREAM), reads
+back the parameters it depends on, sets ``FS_PILOT_TIMEOUT`` and ``RC_OVERRIDE_TIME`` to the
+node's watchdog, and until all of that holds refuses to arm with a sentence naming the cause
+and the fix. Arm and disarm go by COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM; a COMMAND_ACK
+other than ACCEPTED is a refusal, reported with the autopilot's STATUSTEXT ("PreArm: ...").
+Telemetry: SERVO_OUTPUT_RAW of ``servo_outputs`` through the inverse map, HEARTBEAT
+``base_mode & MAV_MODE_FLAG_SAFETY_ARMED``; the link is up while autopilot heartbeats arrive
+within ``link_timeout``; the bridge's own HEARTBEAT (MAV_TYPE_GCS) every ``heartbeat_period``
+feeds ArduSub's GCS failsafe.
 """
 
 from __future__ import annotations
@@ -53,14 +55,29 @@ PILOT_INPUTS = (
 )
 """ArduSub's pilot-input channel map (defaults 1 to 6 in this order)."""
 
-NEUTRALISED = range(1, 7)
-"""RC channels that ArduSub's pilot-input failsafe sets to 1500 µs (set_neutral_controls)."""
+MANUAL_CONTROL_CHANNELS = {"RCMAP_THROTTLE": 3, "RCMAP_YAW": 4, "RCMAP_FORWARD": 5}
+"""The channels ArduSub writes MANUAL_CONTROL's z, r and x to, by index whatever RCMAP says
+(Sub::transform_manual_control_to_rc_override): the pilot map must read them there."""
 
 GCS_SYSID = ("MAV_GCS_SYSID", "SYSID_MYGCS")
 """The GCS id parameter: ArduPilot 4.7 and later, then the name of earlier firmware."""
 
-MOTOR_FUNCTIONS = range(33, 45)
-"""SERVOn_FUNCTION of ArduSub's motors 1-12."""
+SIMPLEROV_3 = 4
+"""``FRAME_CONFIG`` of the frame with two horizontal thrusters (and one vertical)."""
+
+FRAME_MOTORS = {"left": 2, "right": 1}
+"""SimpleROV-3's horizontal motors (AP_Motors6DOF): motor 2 has yaw factor +1 (ahead on a
+turn to starboard: the left thruster), motor 1 yaw factor -1; both forward factor +1."""
+
+MANUAL = 19
+"""ArduSub's custom mode MANUAL: pilot input straight to the mixer (yaw not a rate)."""
+
+ACRO_YAW_P_DEFAULT = 3.375
+"""ArduSub scales the yaw input in MANUAL by ACRO_YAW_P / this."""
+
+LIVE = ("RC_CHANNELS.chancount", "PilotGain", "HEARTBEAT.custom_mode")
+"""What the checks take from telemetry rather than parameters: the RC receiver's channel
+count, the pilot gain in force (NAMED_VALUE_FLOAT) and the flight mode."""
 
 FS_PILOT_TIMEOUT_RANGE = (0.1, 3.0)
 """Range of ArduSub's FS_PILOT_TIMEOUT [s]."""
@@ -70,6 +87,14 @@ PARAM_RETRY_S = 0.5
 
 ACK_TEXT_WAIT_S = 0.3
 """How long a refusal waits for the autopilot's STATUSTEXT that explains it [s]."""
+
+STREAMS = {"MAV_DATA_STREAM_RC_CHANNELS": 25, "MAV_DATA_STREAM_EXTENDED_STATUS": 4}
+"""Telemetry the bridge asks for [Hz]: SERVO_OUTPUT_RAW and RC_CHANNELS; SYS_STATUS and
+ArduSub's NAMED_VALUE_FLOATs (PilotGain among them)."""
+
+DEFAULT_SERVO_OUTPUTS = {"passthrough": [1, 2], "manual_control": [2, 1]}
+"""The outputs of the left and right thrusters: RCIN1/RCIN2 on SERVO1/2; SimpleROV-3's motor
+2 (left) and motor 1 (right) on their default outputs SERVO2 and SERVO1."""
 
 MAVLINK_SCHEMA: dict = {
     "type": "object",
@@ -88,13 +113,14 @@ MAVLINK_SCHEMA: dict = {
         "output": {
             "type": "string",
             "enum": ["passthrough", "manual_control"],
-            "default": "passthrough",
-            "description": "passthrough: one RC channel per thruster (RCINn); manual_control: "
-            "surge and yaw through ArduSub's mixer",
+            "default": "manual_control",
+            "description": "manual_control: surge and yaw through ArduSub's mixer on the "
+            "SimpleROV-3 frame (safe with and without an RC receiver); passthrough: one RC "
+            "channel per thruster (RCINn), only with an RC receiver",
         },
         "channels": {
             "type": "array",
-            "items": {"type": "integer", "minimum": 1, "maximum": 18},
+            "items": {"type": "integer", "minimum": 1, "maximum": 16},
             "minItems": 2,
             "maxItems": 2,
             "default": [1, 2],
@@ -105,8 +131,8 @@ MAVLINK_SCHEMA: dict = {
             "items": {"type": "integer", "minimum": 1, "maximum": 16},
             "minItems": 2,
             "maxItems": 2,
-            "default": [1, 2],
-            "description": "SERVO_OUTPUT_RAW output of the left and right thruster",
+            "description": "SERVO_OUTPUT_RAW output of the left and right thruster "
+            "(default: [2, 1] with manual_control, [1, 2] with passthrough)",
         },
         "heartbeat_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
         "link_timeout": {"type": "number", "exclusiveMinimum": 0, "default": 3.0},
@@ -120,28 +146,43 @@ MAVLINK_SCHEMA: dict = {
 }
 
 
-def expected_function(output: str, channel: int) -> str:
-    """What ``SERVOn_FUNCTION`` of a thruster output must be, in words."""
-    return f"{50 + channel} (RCIN{channel})" if output == "passthrough" else "33-44 (a motor)"
+def motor_parameters(params: Mapping[str, Any]) -> list[str]:
+    """What manual_control reads to invert ArduSub's mixer for the two thrusters."""
+    motors = [f"MOT_{FRAME_MOTORS[side]}_DIRECTION" for side in ("left", "right")]
+    return ["FRAME_CONFIG", "ACRO_YAW_P", "MOT_PWM_MIN", "MOT_PWM_MAX", "JS_GAIN_DEFAULT", *motors]
 
 
 def check_parameters(
     params: Mapping[str, Any], watchdog: float, values: Mapping[str, float]
 ) -> tuple[list[str], dict[str, float]]:
-    """The problems with the autopilot's parameter ``values`` for this bridge, and the values
-    the bridge must set. Pure: the sentences name each parameter and its value."""
+    """The problems with what the autopilot said (``values``: parameters and the ``LIVE``
+    readings) for this bridge, and the parameters the bridge must set. Pure: each problem is
+    one sentence that names the parameter, its value and the fix."""
     output = params["output"]
+    manual = output == "manual_control"
     problems: list[str] = []
-    for n, channel in zip(params["servo_outputs"], params["channels"], strict=True):
+
+    def missing(name: str) -> bool:
+        if name in values:
+            return False
+        problems.append(f"{name}: no answer from the autopilot")
+        return True
+
+    for side, n, channel in zip(
+        ("left", "right"), params["servo_outputs"], params["channels"], strict=True
+    ):
         name = f"SERVO{n}_FUNCTION"
-        if name not in values:
-            problems.append(f"{name}: no answer from the autopilot")
+        if missing(name):
             continue
         value = int(values[name])
-        ok = value == 50 + channel if output == "passthrough" else value in MOTOR_FUNCTIONS
-        if not ok:
-            want = expected_function(output, channel)
-            problems.append(f"{name} is {value}, expected {want}")
+        want = 32 + FRAME_MOTORS[side] if manual else 50 + channel
+        if value != want:
+            what = (
+                f"motor {want - 32}, the {side} thruster of SimpleROV-3"
+                if manual
+                else (f"RCIN{channel}")
+            )
+            problems.append(f"{name} is {value}, expected {want} ({what})")
     gcs = next((name for name in GCS_SYSID if name in values), None)
     if gcs is None:
         problems.append(f"neither {' nor '.join(GCS_SYSID)} answered (the GCS id)")
@@ -150,31 +191,103 @@ def check_parameters(
             f"{gcs} is {int(values[gcs])}, but the bridge is system {params['source_system']}: "
             "ArduSub ignores overrides from any other system"
         )
-    if output == "passthrough":
-        for name in PILOT_INPUTS:
-            if name not in values:
-                problems.append(f"{name}: no answer from the autopilot")
-            elif int(values[name]) in params["channels"]:
-                problems.append(
-                    f"{name} is {int(values[name])}: that channel carries a thruster, so "
-                    "ArduSub's mixer would also read it as pilot input"
-                )
-    if "FS_PILOT_INPUT" not in values:
-        problems.append("FS_PILOT_INPUT: no answer from the autopilot")
-    elif int(values["FS_PILOT_INPUT"]) == 0:
+    if manual:
+        _check_manual_control(values, missing, problems)
+    else:
+        _check_passthrough(params, values, missing, problems)
+    if not missing("FS_PILOT_INPUT") and int(values["FS_PILOT_INPUT"]) == 0:
         problems.append(
             "FS_PILOT_INPUT is 0 (disabled): nothing would stop the thrusters if the bridge "
-            "died; set 1 (neutral) or 2 (disarm)"
+            "died; set 2 (neutral and disarm)"
         )
     low, high = FS_PILOT_TIMEOUT_RANGE
     wanted = {"FS_PILOT_TIMEOUT": min(max(watchdog, low), high), "RC_OVERRIDE_TIME": watchdog}
     to_set = {}
     for name, value in wanted.items():
-        if name not in values:
-            problems.append(f"{name}: no answer from the autopilot")
-        elif abs(values[name] - value) > 1e-3:
+        if not missing(name) and abs(values[name] - value) > 1e-3:
             to_set[name] = value
     return problems, to_set
+
+
+def _check_passthrough(params: Mapping[str, Any], values, missing, problems: list[str]) -> None:
+    for name in PILOT_INPUTS:
+        if not missing(name) and int(values[name]) in params["channels"]:
+            problems.append(
+                f"{name} is {int(values[name])}: that channel carries a thruster, so "
+                "ArduSub's mixer would also read it as pilot input"
+            )
+    count = "RC_CHANNELS.chancount"
+    if count not in values:
+        problems.append(
+            "no RC_CHANNELS from the autopilot, so the bridge cannot tell whether "
+            "it has an RC receiver, which passthrough needs"
+        )
+    elif int(values[count]) == 0:
+        problems.append(
+            "ArduSub reports no RC receiver (RC_CHANNELS with 0 channels), and in passthrough "
+            "a dead bridge's last thrust would hold at the motors (ArduSub's failsafe "
+            "neutralises only the RCMAP channels and a lapsed override keeps its value): use "
+            "output: manual_control, or connect an RC receiver"
+        )
+
+
+def _check_manual_control(values, missing, problems: list[str]) -> None:
+    if not missing("FRAME_CONFIG") and int(values["FRAME_CONFIG"]) != SIMPLEROV_3:
+        problems.append(
+            f"FRAME_CONFIG is {int(values['FRAME_CONFIG'])}, and manual_control moves the two "
+            f"thrusters and nothing else only on SimpleROV-3: set FRAME_CONFIG {SIMPLEROV_3} "
+            "and reboot ArduSub"
+        )
+    for name, channel in MANUAL_CONTROL_CHANNELS.items():
+        if not missing(name) and int(values[name]) != channel:
+            problems.append(
+                f"{name} is {int(values[name])}, but ArduSub puts MANUAL_CONTROL's input for it "
+                f"on RC{channel}: set {name} {channel} and reboot ArduSub"
+            )
+    for name in ("ACRO_YAW_P", "MOT_PWM_MIN", "MOT_PWM_MAX"):
+        missing(name)
+    for side in ("left", "right"):
+        missing(f"MOT_{FRAME_MOTORS[side]}_DIRECTION")
+    if "PilotGain" not in values:
+        problems.append(
+            "no PilotGain from the autopilot (its NAMED_VALUE_FLOAT), so the "
+            "bridge cannot scale MANUAL_CONTROL to the motors"
+        )
+    elif values["PilotGain"] < 0.999:
+        default = values.get("JS_GAIN_DEFAULT")
+        since = "" if default is None else f" (JS_GAIN_DEFAULT {default:g})"
+        problems.append(
+            f"ArduSub's pilot gain is {values['PilotGain']:g}{since}, so a full command would "
+            f"reach only {values['PilotGain']:.0%} of the motors' range: set JS_GAIN_DEFAULT 1 "
+            "and reboot ArduSub"
+        )
+    mode = values.get("HEARTBEAT.custom_mode")
+    if mode is not None and int(mode) != MANUAL:
+        problems.append(
+            f"ArduSub is in mode {int(mode)}, not MANUAL ({MANUAL}), where its yaw input is a "
+            "rate and not a thrust: switch it to MANUAL"
+        )
+
+
+def manual_control_input(pwm: Sequence[float], values: Mapping[str, float]) -> tuple[int, int]:
+    """MANUAL_CONTROL (x, r) in [-1000, 1000] that makes ArduSub's SimpleROV-3 mixer put pulse
+    widths ``pwm`` (left, right) [µs] on the two thrusters: the inverse of
+    calc_thrust_to_pwm (``MOT_PWM_MIN``/``MAX``), ``MOT_n_DIRECTION``, the frame's factors
+    (left = forward + yaw, right = forward - yaw), ArduSub's yaw scaling in MANUAL
+    (``ACRO_YAW_P`` / 3.375) and the pilot gain (RC = 1500 + 0.4 gain input)."""
+    low, high = values.get("MOT_PWM_MIN", 1100.0), values.get("MOT_PWM_MAX", 1900.0)
+    motor = []
+    for side, p in zip(("left", "right"), pwm, strict=True):
+        span = high - 1500.0 if p >= 1500.0 else 1500.0 - low
+        direction = values.get(f"MOT_{FRAME_MOTORS[side]}_DIRECTION", 1.0) or 1.0
+        motor.append((p - 1500.0) / span * direction)
+    forward = (motor[0] + motor[1]) / 2.0
+    yaw = (motor[0] - motor[1]) / 2.0
+    gain = values.get("PilotGain", 1.0)
+    yaw_scale = values.get("ACRO_YAW_P", ACRO_YAW_P_DEFAULT) / ACRO_YAW_P_DEFAULT
+    x = 1000.0 * forward / gain
+    r = 1000.0 * yaw / (gain * yaw_scale)
+    return round(min(max(x, -1000.0), 1000.0)), round(min(max(r, -1000.0), 1000.0))
 
 
 class MavlinkBackend(ThrusterBackend):
@@ -184,7 +297,8 @@ class MavlinkBackend(ThrusterBackend):
 
     def __init__(self, params: Mapping[str, Any], maps: Sequence[ThrustMap]) -> None:
         super().__init__(len(maps))
-        self.params = params
+        outputs = params.get("servo_outputs") or DEFAULT_SERVO_OUTPUTS[params["output"]]
+        self.params = {**params, "servo_outputs": list(outputs)}
         self.maps = list(maps)
         self.output = params["output"]
         self.watchdog = 0.12
@@ -206,14 +320,6 @@ class MavlinkBackend(ThrusterBackend):
         self._last_heartbeat: float | None = None
         self._next_heartbeat = 0.0
         self._connected = False
-        if self.output == "passthrough":
-            pilot = sorted(set(params["channels"]) - set(NEUTRALISED))
-            if pilot:
-                log.warning(
-                    "channels %s: ArduSub's pilot-input failsafe neutralises RC1-RC6 only; on a "
-                    "vehicle without RC receiver a dead bridge's last thrust holds on these",
-                    pilot,
-                )
 
     def set_watchdog(self, seconds: float) -> None:
         self.watchdog = seconds
@@ -240,7 +346,10 @@ class MavlinkBackend(ThrusterBackend):
         names = [f"SERVO{n}_FUNCTION" for n in self.params["servo_outputs"]]
         names += [*GCS_SYSID, "FS_PILOT_INPUT", "FS_PILOT_TIMEOUT", "RC_OVERRIDE_TIME"]
         if self.output == "passthrough":
-            names += PILOT_INPUTS
+            names += [*PILOT_INPUTS, "RC_CHANNELS.chancount"]
+        else:
+            names += [*MANUAL_CONTROL_CHANNELS, *motor_parameters(self.params)]
+            names += ["PilotGain", "HEARTBEAT.custom_mode"]
         self.values = {}
         self.problems = None
         self._to_set = {}
@@ -249,6 +358,9 @@ class MavlinkBackend(ThrusterBackend):
         self._next_request = t
 
     def _param_value(self, name: str, value: float) -> None:
+        """A parameter's value, or a ``LIVE`` reading, as the checks take it."""
+        if self._checks_since is None and name in LIVE:
+            return  # readings between checks are not kept: each check starts afresh
         self.values[name] = value
         self._pending.discard(name)
         if name in GCS_SYSID:
@@ -275,7 +387,9 @@ class MavlinkBackend(ThrusterBackend):
         self._next_request = t + PARAM_RETRY_S
         mav, target = self.conn.mav, self.params["target_system"]
         component = self.params["target_component"]
-        for name in sorted(self._pending):
+        for stream, rate in STREAMS.items():
+            mav.request_data_stream_send(target, component, getattr(self.mavlink, stream), rate, 1)
+        for name in sorted(self._pending - set(LIVE)):
             mav.param_request_read_send(target, component, name.encode(), -1)
         for name, value in self._to_set.items():
             log.info("setting %s = %g (was %g)", name, value, self.values[name])
@@ -331,6 +445,11 @@ class MavlinkBackend(ThrusterBackend):
             if kind == "HEARTBEAT" and msg.type != mav.MAV_TYPE_GCS:
                 self._last_heartbeat = t
                 self.device_armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+                self._param_value("HEARTBEAT.custom_mode", float(msg.custom_mode))
+            elif kind == "RC_CHANNELS":
+                self._param_value("RC_CHANNELS.chancount", float(msg.chancount))
+            elif kind == "NAMED_VALUE_FLOAT" and msg.name.rstrip("\x00") == "PilotGain":
+                self._param_value("PilotGain", float(msg.value))
             elif kind == "SERVO_OUTPUT_RAW":
                 self.servo = tuple(
                     getattr(msg, f"servo{i}_raw", 0) for i in self.params["servo_outputs"]
@@ -429,22 +548,13 @@ class MavlinkBackend(ThrusterBackend):
             values[channel - 1] = int(value)
         return values
 
-    def manual_control(self, thrust: Sequence[float]) -> tuple[int, int]:
-        """MANUAL_CONTROL (x, r) in [-1000, 1000] for thrust (left, right) [N]: x the surge as a
-        share of the pair's forward limit, r the yaw (positive: left ahead of right, turning
-        to starboard, as ArduSub's yaw)."""
-        full = sum(hi for _, hi in self.limits())
-        x = 1000.0 * (thrust[0] + thrust[1]) / full
-        r = 1000.0 * (thrust[0] - thrust[1]) / full
-        return round(min(max(x, -1000.0), 1000.0)), round(min(max(r, -1000.0), 1000.0))
-
     def _send(self, thrust: Sequence[float]) -> None:
         target, component = self.params["target_system"], self.params["target_component"]
+        setpoints = [m.setpoint(F, "pwm") for m, F in zip(self.maps, thrust, strict=True)]
         if self.output == "manual_control":
-            x, r = self.manual_control(thrust)
+            x, r = manual_control_input(setpoints, self.values)
             self.conn.mav.manual_control_send(target, x, 0, 500, r, 0)
         else:
-            setpoints = [m.setpoint(F, "pwm") for m, F in zip(self.maps, thrust, strict=True)]
             self.conn.mav.rc_channels_override_send(target, component, *self.override(setpoints))
 
     def set_thrust(self, t: float, thrust: Sequence[float]) -> None:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -11,11 +13,18 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import yaml
+from hil_testkit import children_of, gone, pick_port
+
 from runtime import config
 
 NS = 1_000_000_000
 PREARM = "PreArm: Compass not calibrated"
 """An ArduSub arming refusal, as its STATUSTEXT says it."""
+
+
+COMMANDER = Path(__file__).with_name("commander.py")
+"""A stand-in controller process: ``python COMMANDER ENDPOINT F_LEFT F_RIGHT``."""
 
 
 def free_udp_port() -> int:
@@ -173,3 +182,45 @@ class Driver:
 
     def close(self) -> None:
         self.node.close()
+
+
+def bridge_up(folder: Path, thrusters: dict) -> tuple[Path, str, subprocess.Popen]:
+    """``hil up`` of a stack of the thruster node alone (the test plays the controller)."""
+    endpoint = f"tcp/127.0.0.1:{pick_port()}"
+    stack = {
+        "name": "bridge",
+        "clock": {"mode": "realtime"},
+        "zenoh": {"listen": [endpoint]},
+        "nodes": {"thrusters": {"left": {"scale": 30.0}, "right": {"scale": 30.0}, **thrusters}},
+    }
+    path = folder / "bridge.yaml"
+    path.write_text(yaml.safe_dump(stack))
+    up = subprocess.Popen(
+        [*hil_argv(), "up", str(path), "--no-record"], cwd=folder, stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    return path, endpoint, up
+
+
+def hil_arm(path: Path, timeout: float = 20.0) -> subprocess.CompletedProcess:
+    """``hil arm``; the router is up, so its session may take up to ``timeout`` to open (a
+    loaded machine), not the tool's default of a few seconds."""
+    return subprocess.run(
+        [*hil_argv(), "arm", str(path), "--timeout", str(timeout)],
+        capture_output=True, text=True, timeout=timeout + 10, cwd=path.parent,
+        env={**os.environ, "HIL_CONNECT_TIMEOUT": str(timeout)},
+    )  # fmt: skip
+
+
+def kill_up(up: subprocess.Popen) -> tuple[int, float]:
+    """SIGKILL ``hil up``; the wall time [ns] of the kill and how long its children lived on."""
+    children = list(children_of(up.pid))
+    assert children, "hil up has no children"
+    killed = time.time_ns()
+    start = time.monotonic()
+    up.send_signal(signal.SIGKILL)
+    up.wait(10)
+    while not all(gone(pid) for pid in children):
+        assert time.monotonic() - start < 5.0, f"children left: {children}"
+        time.sleep(0.01)
+    return killed, time.monotonic() - start

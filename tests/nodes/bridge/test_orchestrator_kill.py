@@ -4,67 +4,19 @@ ArduSub arm makes ``hil arm`` exit non-zero with ArduSub's text."""
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-import yaml
-from ardusub_peer import ArduSubPeer
-from bridge_kit import PREARM, Device, free_udp_port, hil_argv
-from hil_testkit import children_of, gone, pick_port
+from ardusub_peer import PASSTHROUGH, ArduSubPeer
+from bridge_kit import COMMANDER, PREARM, Device, bridge_up, free_udp_port, hil_arm, kill_up
 
 from nodes.bridge.thrustmap import ThrustMap
 
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
-COMMANDER = Path(__file__).with_name("commander.py")
 THRUST = [300.0, -300.0]
 MOVING = [MAP.setpoint(F) for F in THRUST]
-
-
-def bridge_up(folder: Path, thrusters: dict) -> tuple[Path, str, subprocess.Popen]:
-    """``hil up`` of a stack of the thruster node alone (the test plays the controller)."""
-    endpoint = f"tcp/127.0.0.1:{pick_port()}"
-    stack = {
-        "name": "bridge",
-        "clock": {"mode": "realtime"},
-        "zenoh": {"listen": [endpoint]},
-        "nodes": {"thrusters": {"left": {"scale": 30.0}, "right": {"scale": 30.0}, **thrusters}},
-    }
-    path = folder / "bridge.yaml"
-    path.write_text(yaml.safe_dump(stack))
-    up = subprocess.Popen(
-        [*hil_argv(), "up", str(path), "--no-record"], cwd=folder, stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    return path, endpoint, up
-
-
-def hil_arm(path: Path, timeout: float = 20.0) -> subprocess.CompletedProcess:
-    """``hil arm``; the router is up, so its session may take up to ``timeout`` to open (a
-    loaded machine), not the tool's default of a few seconds."""
-    return subprocess.run(
-        [*hil_argv(), "arm", str(path), "--timeout", str(timeout)],
-        capture_output=True, text=True, timeout=timeout + 10, cwd=path.parent,
-        env={**os.environ, "HIL_CONNECT_TIMEOUT": str(timeout)},
-    )  # fmt: skip
-
-
-def kill_up(up: subprocess.Popen) -> tuple[int, float]:
-    """SIGKILL ``hil up``; the wall time [ns] of the kill and how long its children lived on."""
-    children = list(children_of(up.pid))
-    assert children, "hil up has no children"
-    killed = time.time_ns()
-    start = time.monotonic()
-    up.send_signal(signal.SIGKILL)
-    up.wait(10)
-    while not all(gone(pid) for pid in children):
-        assert time.monotonic() - start < 5.0, f"children left: {children}"
-        time.sleep(0.01)
-    return killed, time.monotonic() - start
 
 
 @pytest.mark.slow
@@ -95,9 +47,9 @@ def test_sigkill_of_hil_up_ends_in_neutral_then_disarm_on_the_serial_device(tmp_
 @pytest.mark.slow
 def test_refused_arm_then_sigkill_of_hil_up_at_the_ardusub_peer(tmp_path):
     port = free_udp_port()
-    mavlink = {"connection": f"udpin:127.0.0.1:{port}"}
+    mavlink = {"connection": f"udpin:127.0.0.1:{port}", "output": "passthrough"}
     path, endpoint, up = bridge_up(tmp_path, {"backend": "mavlink", "mavlink": mavlink})
-    peer = ArduSubPeer(port, prearm=PREARM)
+    peer = ArduSubPeer(port, params=PASSTHROUGH, receiver=True, prearm=PREARM)
     commander = None
     try:
         refused = hil_arm(path)
