@@ -19,7 +19,6 @@ import math
 import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
 from runtime.codec import Registry, Reject
-from runtime.config import ConfigError, read_yaml
+from runtime.config import ConfigError, find_spec, read_yaml, shipped_specs
 from runtime.node import NS, resolve_type
 from runtime.schema import SchemaError
 
@@ -322,11 +321,6 @@ def collect(run: RunLog) -> dict[str, Any]:
 # --- specs ---
 
 
-def shipped_specs() -> Path:
-    """The folder of the default specs (``configs/specs``)."""
-    return Path(str(resources.files("configs"))) / "specs"
-
-
 def load_spec(path: Path) -> dict:
     """A spec file, with ``extends: other.yaml`` (relative to it) merged underneath."""
     path = Path(path)
@@ -354,6 +348,20 @@ def default_spec(run_name: str) -> Path:
     folder = shipped_specs()
     named = folder / f"{run_name}.yaml"
     return named if run_name and named.exists() else folder / "default.yaml"
+
+
+def spec_for(config: Mapping[str, Any]) -> tuple[Path, str]:
+    """The spec a run of the resolved stack ``config`` is held to, and why: its ``check.spec``
+    (named in the stack, or the spec of the shipped scenario it extends, chosen at load); for a
+    stack that decides nothing, the shipped spec named after the run, else the default one."""
+    chosen = config.get("check") or {}
+    if chosen.get("spec"):
+        return find_spec(chosen["spec"]), chosen.get("reason") or "check.spec of the stack"
+    name = str(config.get("name") or "")
+    path = default_spec(name)
+    if path.stem == name:
+        return path, f"the shipped spec named after the run ({name})"
+    return path, "the default spec: the stack names none and extends no shipped scenario"
 
 
 @dataclass(frozen=True)
@@ -500,11 +508,12 @@ def table(figures: Mapping[str, Any], verdicts: list[Verdict], path: Path) -> st
 
 @dataclass
 class CheckResult:
-    """The outcome of one check: figures, verdicts and the spec file used."""
+    """The outcome of one check: figures, verdicts, the spec file used and why that one."""
 
     figures: dict[str, Any]
     verdicts: list[Verdict]
     spec_path: Path
+    spec_reason: str = ""
 
     @property
     def ok(self) -> bool:
@@ -514,6 +523,7 @@ class CheckResult:
         return {
             "ok": self.ok,
             "spec": str(self.spec_path),
+            "spec_reason": self.spec_reason,
             "figures": self.figures,
             "failures": [v.line() for v in self.verdicts if not v.ok],
             "verdicts": [
@@ -524,12 +534,16 @@ class CheckResult:
 
 
 def check(path: Path, spec_path: Path | None = None) -> CheckResult:
-    """Read ``path``, collect every figure and hold them against the spec (default: shipped)."""
+    """Read ``path``, collect every figure and hold them against ``spec_path``, or else the
+    spec the recorded stack is held to (``spec_for``)."""
     run = read_run(Path(path))
     figures = collect(run)
-    spec_path = Path(spec_path) if spec_path else default_spec(figures["run"]["name"])
+    if spec_path:
+        spec_path, reason = Path(spec_path), "given with --spec"
+    else:
+        spec_path, reason = spec_for({"name": figures["run"]["name"], **run.config})
     verdicts = evaluate(figures, load_spec(spec_path))
-    return CheckResult(figures, verdicts, spec_path)
+    return CheckResult(figures, verdicts, spec_path, reason)
 
 
 def write_plots(path: Path, folder: Path) -> list[Path]:
@@ -562,7 +576,7 @@ def run_cli(path: Path, spec: str | None, plots: str | None, as_json: bool) -> i
         print(json.dumps(out, indent=1, default=str))
     else:
         print(table(result.figures, result.verdicts, Path(path)))
-        print(f"spec: {result.spec_path}")
+        print(f"spec: {result.spec_path} ({result.spec_reason})")
         for png in written:
             print(f"wrote {png}")
     return EXIT_PASS if result.ok else EXIT_FAIL

@@ -16,7 +16,6 @@ import sys
 import tempfile
 import time
 import traceback
-from importlib import resources
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -25,7 +24,7 @@ import yaml
 
 from runtime import config as config_mod
 from runtime import lifeline
-from runtime.config import ConfigError, Stack
+from runtime.config import ConfigError, Stack, shipped_configs
 from runtime.errors import explain, require_mcap
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
 
@@ -87,12 +86,6 @@ def _csv(value: str | None) -> list[str] | None:
     return value.split(",") if value else None
 
 
-def shipped_configs() -> dict[str, Path]:
-    """Stack files that ship with auv-hil, by name (file stem)."""
-    root = Path(str(resources.files("configs")))
-    return {p.stem: p for p in sorted(root.glob("*.yaml"))}
-
-
 def find_config(name: str | None) -> Path:
     """A path, or the name of a shipped config; None means the default scenario."""
     shipped = shipped_configs()
@@ -101,14 +94,7 @@ def find_config(name: str | None) -> Path:
             if default in shipped:
                 return shipped[default]
         raise ConfigError("no default scenario ships with this installation")
-    path = Path(name)
-    if path.exists():
-        return path
-    if name in shipped:
-        return shipped[name]
-    raise ConfigError(
-        f"{name}: no such file, and no shipped config of that name (shipped: {', '.join(shipped)})"
-    )
+    return config_mod.find_stack(name)
 
 
 def parse_sets(items: list[str]) -> dict[str, Any]:
@@ -171,6 +157,10 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
         for cls in {type(node) for node in stack.nodes.values()}:
             for line in cls.summarize(stack.config, path):
                 print(line)
+        from runtime.check import spec_for
+
+        spec, why = spec_for(stack.config)
+        print(f"spec (hil check): {spec} ({why})")
     for name, tail in result.details.get("logs", {}).items():
         print(f"--- last lines of {name}'s log ---\n{tail}", file=sys.stderr)
 

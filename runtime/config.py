@@ -12,6 +12,7 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import reduce
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -79,6 +80,21 @@ RUNTIME_SCHEMA: dict = {
             },
         },
         "schemas": {"type": "array", "items": {"type": "string"}, "default": []},
+        "check": {
+            "type": "object",
+            "default": {},
+            "description": "the hil check spec the stack's runs are held to",
+            "properties": {
+                "spec": {
+                    "type": "string",
+                    "description": "a shipped spec name or a path relative to the stack file",
+                },
+                "reason": {
+                    "type": "string",
+                    "description": "why that spec (filled in at load, need not be set)",
+                },
+            },
+        },
         "nodes": {"type": "object", "additionalProperties": True},
         "processes": {
             "type": "object",
@@ -256,35 +272,131 @@ def read_yaml(path: Path) -> Any:
         raise ConfigError(f"{path}: {error}") from None
 
 
+def shipped_configs() -> dict[str, Path]:
+    """Stack files that ship with auv-hil, by name (file stem)."""
+    root = Path(str(resources.files("configs")))
+    return {p.stem: p for p in sorted(root.glob("*.yaml"))}
+
+
+def shipped_specs() -> Path:
+    """The folder of the shipped ``hil check`` specs (``configs/specs``)."""
+    return Path(str(resources.files("configs"))) / "specs"
+
+
+def find_stack(name: str, folder: Path | None = None) -> Path:
+    """A stack file ``name`` (relative to ``folder``, default the working directory), or the
+    name of a shipped scenario: the one lookup of the commands and of ``extends:``."""
+    path = Path(name) if folder is None else folder / name
+    if path.exists():
+        return path
+    shipped = shipped_configs()
+    if name in shipped:
+        return shipped[name]
+    raise ConfigError(
+        f"{name}: no such file, and no shipped config of that name (shipped: {', '.join(shipped)})"
+    )
+
+
+def find_spec(name: str, folder: Path | None = None) -> Path:
+    """A spec file ``name`` (relative to ``folder``, default the working directory), or the
+    name of a shipped spec (``configs/specs/<name>.yaml``)."""
+    path = Path(name) if folder is None else folder / name
+    if path.is_file():
+        return path.resolve()
+    shipped = shipped_specs() / f"{name}.yaml"
+    if "/" not in name and shipped.is_file():
+        return shipped
+    names = ", ".join(p.stem for p in sorted(shipped_specs().glob("*.yaml")))
+    raise ConfigError(
+        f"{name}: no such spec file, and no shipped spec of that name (shipped: {names})"
+    )
+
+
+def spec_ref(path: Path) -> str:
+    """How a stack records its spec: a shipped spec by name (so that the run can be checked on
+    another installation), any other by its absolute path."""
+    path = Path(path)
+    return path.stem if path.parent == shipped_specs() else str(path.resolve())
+
+
 def load(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Stack:
-    """Load and check the stack file at ``path`` (optionally with dotted-key overrides)."""
+    """Load and check the stack file at ``path`` (optionally with dotted-key overrides). An
+    error names the offending key and the file it came from (or ``--set``)."""
     path = Path(path)
     raw = read_yaml(path)
+    chain: list[tuple[Path, Any]] = [(path, copy.deepcopy(raw))]
     if isinstance(raw, dict) and "extends" in raw:
-        raw = _extend(raw, path, seen=(path.resolve(),))
-    return from_dict(raw, path, overrides)
+        raw = _extend(raw, path, seen=(path.resolve(),), chain=chain)
+    if isinstance(raw, dict):
+        chosen = _chosen_spec(chain)
+        if chosen is not None:
+            raw["check"] = {**(raw.get("check") or {}), **chosen}
+    try:
+        return from_dict(raw, path, overrides)
+    except ConfigError as error:
+        raise ConfigError(_name_the_file(str(error), chain, overrides or {})) from None
 
 
-def _extend(raw: dict, path: Path, seen: tuple[Path, ...]) -> dict:
-    """Resolve ``extends: other.yaml`` (relative to ``path``): the other file, deep-merged with
-    this one's keys. Lets a scenario's noiseless twin state only what differs."""
+def _extend(
+    raw: dict, path: Path, seen: tuple[Path, ...], chain: list[tuple[Path, Any]] | None = None
+) -> dict:
+    """Resolve ``extends: other`` (a file relative to ``path``, or a shipped scenario's name):
+    the other file, merged with this one's keys by ``merge_stacks``. Lets a scenario's noiseless
+    twin, or a user's stack, state only what differs. ``chain`` collects every file read."""
     base_name = raw.pop("extends")
     if not isinstance(base_name, str):
         raise ConfigError(f"{path}: extends: expected a file name, got {base_name!r}")
-    base_path = (path.parent / base_name).resolve()
+    try:
+        found = find_stack(base_name, path.parent)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: extends: {error}") from None
+    base_path = found.resolve()
     if base_path in seen:
         raise ConfigError(f"{path}: extends: {base_name} includes itself")
-    try:
-        base = yaml.load(base_path.read_text(), Loader=_UniqueKeyLoader)
-    except OSError as error:
-        raise ConfigError(f"{path}: extends: {base_name}: {error.strerror}") from None
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{base_path}: not valid YAML: {error}") from None
+    base = read_yaml(base_path)
     if not isinstance(base, dict):
         raise ConfigError(f"{base_path}: a stack file must be a mapping")
+    if chain is not None:
+        chain.append((base_path, copy.deepcopy(base)))
     if "extends" in base:
-        base = _extend(base, base_path, (*seen, base_path))
-    return _deep_merge(base, raw)
+        base = _extend(base, base_path, (*seen, base_path), chain)
+    try:
+        return merge_stacks(base, raw)
+    except ConfigError as error:
+        raise ConfigError(f"{error} (in {path})") from None
+
+
+def node_type(name: str, section: Any) -> str:
+    """The type of node ``name`` given its section: its ``type``, else its name."""
+    return section.get("type", name) if isinstance(section, Mapping) else name
+
+
+def merge_stacks(base: dict, top: Mapping[str, Any]) -> dict:
+    """``top`` over ``base``: mappings merge and everything else replaces, except that a node
+    section whose ``type`` differs from the base's replaces the base's section whole (none of
+    the old type's keys survive). A ``null`` node section over a base's node is refused: it
+    would give the node its defaults, where a user means to remove it (``enabled: false``)."""
+    nodes = top.get("nodes")
+    if not (isinstance(nodes, Mapping) and isinstance(base.get("nodes"), dict)):
+        return _deep_merge(base, top)
+    out = _deep_merge(base, {k: v for k, v in top.items() if k != "nodes"})
+    merged = dict(out["nodes"])
+    for name, section in nodes.items():
+        old = merged.get(name)
+        if name in merged and section is None:
+            raise ConfigError(
+                f"nodes.{name}: null would give {node_type(name, old)} its defaults; to remove "
+                f"the node write {{enabled: false}}, to replace it give its type"
+            )
+        if isinstance(section, Mapping) and isinstance(old, dict):
+            if node_type(name, section) != node_type(name, old):
+                merged[name] = copy.deepcopy(dict(section))
+            else:
+                merged[name] = _deep_merge(old, section)
+        else:
+            merged[name] = copy.deepcopy(section)
+    out["nodes"] = merged
+    return out
 
 
 def _deep_merge(base: dict, top: Mapping[str, Any]) -> dict:
@@ -295,6 +407,60 @@ def _deep_merge(base: dict, top: Mapping[str, Any]) -> dict:
         else:
             out[key] = copy.deepcopy(value)
     return out
+
+
+def _chosen_spec(chain: list[tuple[Path, Any]]) -> dict[str, str] | None:
+    """The spec a stack is held to, from the first file of its ``extends`` chain (itself first)
+    that names one in ``check.spec`` or is a shipped scenario (whose spec is
+    ``configs/specs/<name>.yaml``, or the default one); None when no file decides (the check
+    then takes the spec named after the run, or the default)."""
+    top = chain[0][0]
+    shipped = {p.resolve() for p in shipped_configs().values()}
+    for path, raw in chain:
+        through = "" if path is top else f", which {top} extends"
+        section = raw.get("check") if isinstance(raw, dict) else None
+        spec = section.get("spec") if isinstance(section, Mapping) else None
+        if isinstance(spec, str):
+            try:
+                found = find_spec(spec, path.parent)
+            except ConfigError as error:
+                raise ConfigError(f"check.spec: {error} (in {path})") from None
+            reason = section.get("reason") or f"check.spec of {path}{through}"
+            return {"spec": spec_ref(found), "reason": str(reason)}
+        if path.resolve() in shipped:
+            own = shipped_specs() / f"{path.stem}.yaml"
+            ref = path.stem if own.is_file() else "default"
+            return {"spec": ref, "reason": f"the spec of the shipped scenario {path.stem}{through}"}
+    return None
+
+
+def _paths(data: Any, prefix: str = "") -> set[str]:
+    """Every dotted key path of a nested mapping, its inner mappings' paths included."""
+    out: set[str] = set()
+    if isinstance(data, Mapping):
+        for key, value in data.items():
+            here = f"{prefix}{key}"
+            out.add(here)
+            out |= _paths(value, here + ".")
+    return out
+
+
+def _name_the_file(message: str, chain: list[tuple[Path, Any]], overrides: Mapping) -> str:
+    """``message`` (which starts with a key path) with the file that key came from: the file
+    of the chain, or ``--set``, that holds the longest part of the path (the nearer one on a
+    tie: it is the one that won the merge)."""
+    where = message.split(": ", 1)[0]
+    sources: list[tuple[str, set[str]]] = [("--set", set())]
+    for dotted in overrides:
+        parts = str(dotted).split(".")
+        sources[0][1].update(".".join(parts[: i + 1]) for i in range(len(parts)))
+    sources += [(str(path), _paths(raw)) for path, raw in chain]
+    best, depth = str(chain[0][0]), 0
+    for source, paths in sources:
+        for p in paths:
+            if (where == p or where.startswith(p + ".")) and p.count(".") + 1 > depth:
+                best, depth = source, p.count(".") + 1
+    return f"{message} (from --set)" if best == "--set" else f"{message} (in {best})"
 
 
 def set_dotted(config: dict, dotted: str, value: Any) -> None:
@@ -308,6 +474,42 @@ def set_dotted(config: dict, dotted: str, value: Any) -> None:
     node[last] = value
 
 
+def _types_first(overrides: Mapping[str, Any]) -> list[tuple[str, Any]]:
+    """The overrides with every ``nodes.<name>.type`` first: a new type's section starts empty,
+    and the other overrides of that node then fill it, whatever order they were given in."""
+    items = list(overrides.items())
+    return sorted(items, key=lambda item: not _is_type_key(item[0]))
+
+
+def _is_type_key(dotted: str) -> bool:
+    parts = dotted.split(".")
+    return len(parts) == 3 and parts[0] == "nodes" and parts[2] == "type"
+
+
+def _override(raw: dict, dotted: str, value: Any) -> None:
+    """One ``--set``: by ``set_dotted``, with the stack file's rules: a node ``type`` other than
+    the node's replaces its section (as ``merge_stacks`` does); a ``null`` node is refused;
+    ``check.spec`` is looked up at once (relative to the working directory)."""
+    nodes = raw.get("nodes")
+    parts = dotted.split(".")
+    if isinstance(nodes, dict) and parts[0] == "nodes" and len(parts) >= 2 and parts[1] in nodes:
+        name, old = parts[1], nodes[parts[1]]
+        if len(parts) == 2 and value is None:
+            raise ConfigError(
+                f"{dotted}: null would give {node_type(name, old)} its defaults; to remove the "
+                f"node set nodes.{name}.enabled=false, to replace it give its type"
+            )
+        if _is_type_key(dotted) and isinstance(old, dict) and value != node_type(name, old):
+            nodes[name] = {}
+    if dotted == "check.spec" and isinstance(value, str):
+        try:
+            value = spec_ref(find_spec(value))
+        except ConfigError as error:
+            raise ConfigError(f"check.spec: {error}") from None
+        set_dotted(raw, "check.reason", "set by --set check.spec")
+    set_dotted(raw, dotted, value)
+
+
 def from_dict(
     raw: Any, source: Path | None = None, overrides: Mapping[str, Any] | None = None
 ) -> Stack:
@@ -315,8 +517,8 @@ def from_dict(
     if not isinstance(raw, dict):
         raise ConfigError("<root>: a stack file must be a mapping")
     raw = copy.deepcopy(raw)
-    for dotted, value in (overrides or {}).items():
-        set_dotted(raw, dotted, value)
+    for dotted, value in _types_first(overrides or {}):
+        _override(raw, dotted, value)
     if not isinstance(raw.get("nodes"), dict) or not raw["nodes"]:
         raise ConfigError("nodes: expected a mapping of at least one node")
     classes: dict[str, type[Node]] = {}
