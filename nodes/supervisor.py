@@ -26,7 +26,8 @@ class Supervisor(Node):
     which makes the controller command zero thrust; the mission resumes from the same
     way-point when navigation is back.
 
-    Health: the nodes in ``watch`` (default: the stack's navigation and controller) are
+    Health: the nodes in ``watch`` (default: the stack's navigation and controller, by type or
+    by name, so that a user's controller in the controller's place is watched too) are
     tracked by liveliness through ``health/nodes``, which the orchestrator publishes in real
     time, and the controller's output ``thrusters/cmd`` by staleness, ``stale_periods`` periods
     of its configured rate. A watched node that is not alive in a fresh health report, or a
@@ -81,9 +82,11 @@ class Supervisor(Node):
         self.declare_output("mission/status", "auv.MissionStatus", rate=self.rate)
         nodes = spec.stack.get("nodes") or {}
         kinds = {n: (c or {}).get("type", n) for n, c in nodes.items()}
-        default = [n for n, k in kinds.items() if k in ("navigation", "controller")]
+        # a node in the controller's place (by name) is watched as the controller is, whatever
+        # its type: safety does not depend on whose controller it is
+        default = [n for n, k in kinds.items() if {k, n} & {"navigation", "controller"}]
         self.watch = list(self.params.get("watch") or default)
-        self.controller = next((n for n, k in kinds.items() if k == "controller"), None)
+        self.controller = next((n for n, k in kinds.items() if "controller" in (k, n)), None)
         self.cmd_stale = None
         if self.controller is not None:
             rate_hz = float((nodes[self.controller] or {}).get("rate", 25.0))

@@ -170,3 +170,12 @@ def test_an_error_names_the_file_its_key_came_from(tmp_path):
 
 def test_the_shipped_lookup_is_the_one_of_the_commands():
     assert config_mod.find_stack("positioning") == find_config("positioning")
+
+
+def test_a_swapped_controller_is_watched_as_the_controller(tmp_path):
+    path = write(tmp_path, "mine.yaml", f'extends: waypoints_current\nname: m\n'
+                 f'nodes:\n  controller: {{type: "{IDLE}", rate: 10}}\n')  # fmt: skip
+    supervisor = load(path).nodes["supervisor"]
+    assert supervisor.watch == ["navigation", "controller"]
+    assert supervisor.controller == "controller"
+    assert supervisor.cmd_stale == pytest.approx(1.0)  # 10 periods of the new rate
