@@ -50,7 +50,7 @@ WATCHDOG_PERIODS = 3
 def controller_rate(stack: Mapping[str, Any]) -> float:
     """Rate [Hz] of the stack's controller node (type or name ``controller``), else 25 Hz."""
     for name, section in (stack.get("nodes") or {}).items():
-        if isinstance(section, Mapping) and section.get("type", name) == "controller":
+        if isinstance(section, Mapping) and "controller" in (section.get("type", name), name):
             return float(section.get("rate", 25.0))
     return 25.0
 

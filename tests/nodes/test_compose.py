@@ -179,3 +179,5 @@ def test_a_swapped_controller_is_watched_as_the_controller(tmp_path):
     assert supervisor.watch == ["navigation", "controller"]
     assert supervisor.controller == "controller"
     assert supervisor.cmd_stale == pytest.approx(1.0)  # 10 periods of the new rate
+    thrusters = load(path).nodes["thrusters"]
+    assert thrusters.watchdog == pytest.approx(0.3)  # 3 periods of the controller in its place
