@@ -697,6 +697,9 @@ def build_parser() -> argparse.ArgumentParser:
     from runtime.campaign.command import add_parser as add_campaign
 
     add_campaign(sub)
+    from runtime.scaffold import add_parser as add_new
+
+    add_new(sub)
 
     for ep in entry_points(group=COMMAND_GROUP):
         try:
