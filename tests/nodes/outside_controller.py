@@ -5,8 +5,8 @@ It takes the ``controller`` node's place in a running real-time stack (``hil up 
 realtime --only <every other node>``): logs its liveliness token, waits for the clock, steps at
 25 Hz on the run's grid, reads ``nav/state`` and ``mission/target``, publishes
 ``thrusters/cmd`` and ``control/debug`` with stamp, seq and attachment, ``stats/controller``
-once a second, and exits when the orchestrator says stop. ``--bad-every N`` replaces every
-N-th command by one that breaks the schema (a string for ``tau_u``, thrust out of range).
+once a second, and exits when the orchestrator says stop. ``--bad-every N`` sends, after every
+N-th command, one more that breaks the schema (a string for ``tau_u``, thrust out of range).
 
     python outside_controller.py --connect tcp/127.0.0.1:7447 [--bad-every N]
 """
@@ -156,10 +156,10 @@ def main() -> None:
             "failsafe": failsafe,
         }
         steps += 1
+        put("thrusters/cmd", t_ns, command)
         if args.bad_every and steps % args.bad_every == 0:
             bad += 1  # breaks auv.ThrusterCmd twice over: a string, and thrust beyond 1e6 N
-            command = {**command, "tau_u": "full ahead", "thrust": [1e9, 1e9]}
-        put("thrusters/cmd", t_ns, command)
+            put("thrusters/cmd", t_ns, {**command, "tau_u": "full ahead", "thrust": [1e9, 1e9]})
         mode = "failsafe" if failsafe else target["mode"]
         debug = dict.fromkeys(
             ("e", "beta", "z1", "z2", "alpha1", "alpha2", "alpha1_dot", "alpha2a_dot",

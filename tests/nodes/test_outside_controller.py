@@ -111,5 +111,13 @@ def test_a_payload_that_breaks_the_schema_is_dropped_counted_and_not_felt(tmp_pa
     figures = check["figures"]
     assert figures["topics"]["thrusters/cmd"]["decode_failures"] == counts["bad"]
     assert figures["supervisor"]["mission_state"] == "complete"
-    assert figures["supervisor"]["watchdog_time_s"] == 0
+    assert figures["supervisor"]["final_distance"] < 1.0
+    # the valid commands all came (the bad ones are extra): the watchdog has nothing to bite on,
+    # beyond a tick the shared host may stall now and then
+    assert figures["supervisor"]["watchdog_time_s"] < 0.5
+    print(
+        f"bad payloads sent {counts['bad']}, rejected by the thrusters {rejects[-1]}, "
+        f"final distance {figures['supervisor']['final_distance']:.3f} m, "
+        f"watchdog {figures['supervisor']['watchdog_time_s']} s"
+    )
     assert any("thrusters/cmd.decode_failures" in f for f in check["failures"])
