@@ -6,7 +6,7 @@
 # boot), FS_PILOT_INPUT = 2, and the GCS id 255 (MAV_GCS_SYSID on ArduPilot 4.7 and later,
 # SYSID_MYGCS before). The bridge checks these at connect and refuses to arm, naming the
 # parameter and the fix, when one is wrong; it sets FS_PILOT_TIMEOUT and RC_OVERRIDE_TIME to its
-# watchdog. This set-up goes neutral at the motors within 0.13 s of a dead bridge, with or
+# watchdog. This set-up goes neutral at the motors within 0.14 s of a dead bridge, with or
 # without an RC receiver (measured on ArduSub SITL). The autopilot (or mavproxy) sends to this
 # machine's UDP port 14550, as it would to a GCS.
 extends: waypoints_current.yaml

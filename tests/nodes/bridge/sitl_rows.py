@@ -159,10 +159,15 @@ def run_row(name: str, row: Row, binary: str, defaults: str) -> dict:
             return result
         argv = [sys.executable, str(COMMANDER), endpoint, "-"]
         commander = subprocess.Popen(argv, stdin=subprocess.PIPE, text=True)
-        time.sleep(2.0)  # the controller's session opens
-        for left, right in row.thrusts:
+        thrusters = (2, 1) if row.output == "manual_control" else (1, 2)
+        for i, (left, right) in enumerate(row.thrusts):
             commander.stdin.write(f"{left} {right}\n")
             commander.stdin.flush()
+            deadline = time.monotonic() + (20.0 if i == 0 else 0.0)  # its session opens
+            while time.monotonic() < deadline and all(
+                watcher.latest()[n - 1] == 1500 for n in thrusters
+            ):
+                time.sleep(0.05)
             time.sleep(PHASE_S)
             result["phases"].append({"thrust": [left, right], "servo": list(watcher.latest())})
         result.update(end(row, up, watcher))
@@ -180,6 +185,7 @@ def end(row: Row, up: subprocess.Popen, watcher: Watcher) -> dict:
     """End the bridge as ``row.end`` says; when the motors went neutral and ArduSub disarmed."""
     thrusters = (2, 1) if row.output == "manual_control" else (1, 2)
     pid = node_pid(up.pid, "thrusters")
+    moving = any(watcher.latest()[n - 1] != 1500 for n in thrusters)
     start = time.monotonic()
     if row.end == "kill-node":
         os.kill(pid, signal.SIGKILL)
@@ -205,6 +211,7 @@ def end(row: Row, up: subprocess.Popen, watcher: Watcher) -> dict:
     disarmed = min(said[:1] + beat[:1], default=None)
     return {
         "end": row.end,
+        "moving_before": moving,
         "neutral_s": None if neutral is None else round(neutral - start, 3),
         "disarm_s": None if disarmed is None else round(disarmed - start, 3),
         "texts_after": [[round(t - start, 3), text] for t, text in watcher.texts if t >= start],

@@ -51,7 +51,7 @@ def pwm(thrust: list[float]) -> list[int]:
 
 def test_passthrough_with_a_receiver_moves_the_two_thrusters_and_stops_when_killed(rows):
     row = rows["passthrough-receiver-kill-node"]
-    assert row["armed"], row
+    assert row["armed"] and row["moving_before"], row
     others = {tuple(phase["servo"][2:8]) for phase in row["phases"]}
     assert len(others) == 1, others  # SERVO3-8 still in every phase
     for phase in row["phases"]:
@@ -78,7 +78,7 @@ def test_the_default_pilot_map_is_refused_in_full(rows):
 @pytest.mark.parametrize("name", ["manual-no-receiver-kill-node", "manual-receiver-kill-node"])
 def test_manual_control_puts_the_maps_pulse_widths_on_the_two_thrusters(rows, name):
     row = rows[name]
-    assert row["armed"], row
+    assert row["armed"] and row["moving_before"], row
     for phase in row["phases"]:
         left, right = phase["servo"][1], phase["servo"][0]  # SERVO2 motor 2, SERVO1 motor 1
         want = pwm(phase["thrust"])
@@ -108,7 +108,7 @@ def test_manual_control_full_command_reaches_full_thrust(rows):
 )
 def test_every_end_of_the_bridge_leaves_the_motors_neutral(rows, name):
     row = rows[name]
-    assert row["armed"], row
+    assert row["armed"] and row["moving_before"], row
     assert row["neutral_s"] is not None and row["neutral_s"] <= NEUTRAL_S, row
     assert row["disarm_s"] is not None and row["disarm_s"] <= 1.0, row
     assert row["servo_after"][:3] == [1500, 1500, 1500]
