@@ -136,8 +136,8 @@ def test_the_default_pilot_map_would_roll_the_vehicle_so_the_bridge_refuses_to_a
 
 
 SETUPS = {  # output mode, receiver: the peer's parameters and the failsafe texts after death
-    ("passthrough", True): (PASSTHROUGH, ["MYGCS: 255, heartbeat lost", "Disarming motors"]),
-    ("manual_control", True): (SIMPLEROV, ["MYGCS: 255, heartbeat lost", "Disarming motors"]),
+    ("passthrough", True): (PASSTHROUGH, ["Disarming motors"]),  # the GCS failsafe: no text
+    ("manual_control", True): (SIMPLEROV, ["Disarming motors"]),  # in the first 30 s of a boot
     ("manual_control", False): (SIMPLEROV, ["Lost manual control", "Disarming motors"]),
 }
 
