@@ -31,10 +31,10 @@ import logging
 from collections.abc import Mapping
 from typing import Any
 
-from nodes.bridge.backend import HARDWARE, BackendTelemetry, make_backend
-from nodes.bridge.mavlink_backend import MAVLINK_SCHEMA
-from nodes.bridge.serial_backend import SERIAL_SCHEMA
-from nodes.bridge.thrustmap import MAP_SCHEMA
+from nodes.bridge.backend import BackendTelemetry, EmulatedBackend, ThrusterBackend
+from nodes.bridge.mavlink_backend import MAVLINK_SCHEMA, MavlinkBackend
+from nodes.bridge.serial_backend import SERIAL_SCHEMA, SerialBackend
+from nodes.bridge.thrustmap import MAP_SCHEMA, ThrustMap
 from nodes.common import number, rate, vehicle_params
 from nodes.faults import THRUSTER_FAULTS, ThrusterFaults
 from nodes.math import thrusters as thr
@@ -45,6 +45,39 @@ log = logging.getLogger("hil.thrusters")
 
 WATCHDOG_PERIODS = 3
 """Default watchdog: this many periods of the controller (0.12 s at 25 Hz)."""
+
+
+def _emulated(params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float):
+    return EmulatedBackend(thruster, dt)
+
+
+def _maps(params: Mapping[str, Any]) -> list[ThrustMap]:
+    return [ThrustMap.from_config(params[side]) for side in ("left", "right")]
+
+
+def _serial(params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float):
+    return SerialBackend(params["serial"], _maps(params))
+
+
+def _mavlink(params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float):
+    return MavlinkBackend(params["mavlink"], _maps(params))
+
+
+BACKENDS = {"emulated": _emulated, "serial": _serial, "mavlink": _mavlink}
+"""Factories by ``nodes.thrusters.backend`` (pymavlink is imported only when a mavlink
+backend opens its link)."""
+
+HARDWARE = frozenset({"serial", "mavlink"})
+"""Backends that move real thrusters."""
+
+
+def make_backend(
+    name: str, params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float
+) -> ThrusterBackend:
+    """The backend ``name`` configured from the node's parameters (nothing is opened yet)."""
+    if name not in BACKENDS:
+        raise ValueError(f"backend: expected one of {sorted(BACKENDS)}, got {name!r}")
+    return BACKENDS[name](params, thruster, dt)
 
 
 def controller_rate(stack: Mapping[str, Any]) -> float:

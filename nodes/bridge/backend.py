@@ -3,7 +3,9 @@
 A backend moves thrusters and says what they do; it knows nothing of commands, arming policy,
 watchdogs or e-stops, which live in the node (nodes/thrusters.py) so every backend gets the
 same safety. Every call takes the run time ``t`` [s] from the node: backends never read a
-clock of their own, so link timeouts and heartbeats follow the run's clock.
+clock of their own, so link timeouts and heartbeats follow the run's clock. The node
+chooses and builds its backend (``make_backend`` in nodes/thrusters.py): the hardware backends
+(serial_backend.py, mavlink_backend.py) build on this module, which knows none of them.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import ClassVar
 
 from nodes.math import thrusters as thr
 
@@ -145,41 +147,3 @@ class EmulatedBackend(ThrusterBackend):
         return BackendTelemetry(
             thrust=(self.state.F_l, self.state.F_r), armed=self.armed, setpoint=self._setpoint
         )
-
-
-def _emulated(params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float):
-    return EmulatedBackend(thruster, dt)
-
-
-def _maps(params: Mapping[str, Any]) -> list:
-    from nodes.bridge.thrustmap import ThrustMap
-
-    return [ThrustMap.from_config(params[side]) for side in ("left", "right")]
-
-
-def _serial(params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float):
-    from nodes.bridge.serial_backend import SerialBackend
-
-    return SerialBackend(params["serial"], _maps(params))
-
-
-def _mavlink(params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float):
-    from nodes.bridge.mavlink_backend import MavlinkBackend
-
-    return MavlinkBackend(params["mavlink"], _maps(params))
-
-
-BACKENDS = {"emulated": _emulated, "serial": _serial, "mavlink": _mavlink}
-"""Factories by ``nodes.thrusters.backend``; hardware modules are imported only when used."""
-
-HARDWARE = frozenset({"serial", "mavlink"})
-"""Backends that move real thrusters (known before their modules are imported)."""
-
-
-def make_backend(
-    name: str, params: Mapping[str, Any], thruster: thr.ThrusterParams, dt: float
-) -> ThrusterBackend:
-    """The backend ``name`` configured from the node's parameters (nothing is opened yet)."""
-    if name not in BACKENDS:
-        raise ValueError(f"backend: expected one of {sorted(BACKENDS)}, got {name!r}")
-    return BACKENDS[name](params, thruster, dt)
