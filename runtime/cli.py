@@ -281,7 +281,7 @@ def drop_if_unstarted(logs: Path, stack_file: Path) -> None:
 
 def cmd_node(args: argparse.Namespace) -> int:
     lifeline.bind()
-    from runtime.process import run_process
+    from runtime.executors.dispatch import run_process
 
     if (args.name is None) == (args.process is None):
         raise ConfigError("hil node: give a node name or --process NAME (one of the two)")

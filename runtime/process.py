@@ -7,13 +7,14 @@ processes. Each node holds its own liveliness token, so health still names nodes
 process takes every token it held with it. The clock loops live in ``runtime/executors/``:
 ``lockstep`` (data-driven: a node steps when it holds what the step needs) and ``realtime``
 (absolute deadlines). Both publish ``stats/<node>`` once per ``clock.stats_period`` of run time.
+Which of them drives the host is chosen in runtime/executors/dispatch.py (``run_process``), so
+this module and the executors it serves do not import each other.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -206,21 +207,3 @@ class ProcessHost:
     def close(self) -> None:
         for binding in self.bindings:
             binding.node.close()
-
-
-def run_process(stack: Stack, name: str, nodes: list[str], connect: list[str] | None = None) -> int:
-    """Entry point of ``hil node``: connect, wait for the clock, serve until stopped."""
-    from runtime.executors import lockstep, realtime
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    with transport.client(stack.config["zenoh"], connect) as session:
-        timeout = stack.config["clock"]["start_timeout"]
-        info = query_info(session, stack.vehicle, until_started=False, timeout=timeout)
-        host = ProcessHost(stack, name, nodes, session, info)
-        signal.signal(signal.SIGTERM, lambda signum, frame: host.halt())
-        try:
-            if info["mode"] == "lockstep":
-                return lockstep.run(host)
-            return realtime.run(host)
-        finally:
-            host.close()
