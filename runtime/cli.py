@@ -16,7 +16,6 @@ import sys
 import tempfile
 import time
 import traceback
-from importlib import resources
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
@@ -28,15 +27,14 @@ from runtime import lifeline
 from runtime.config import ConfigError, Stack
 from runtime.errors import explain, require_mcap
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
+from runtime.scenarios import DEFAULT_SCENARIOS, find_config
 
 if TYPE_CHECKING:
     import zenoh
 
-DEFAULT_SCENARIOS = ("waypoints_current", "demo")
-"""``hil up`` with no argument runs the first of these that ships in configs/."""
-
 COMMAND_GROUP = "auv_hil.commands"
-"""Entry points that add subcommands: each is called with the subparsers to register on."""
+"""Entry points that add subcommands: each is called with the subparsers to register on
+(``hil campaign`` from runtime/campaign/command.py, the bridge's tools from nodes/bridge/)."""
 
 TOOL_CONNECT_TIMEOUT_S = 3.0
 """How long the tools (topics, echo, fault, arm, estop) wait for a router [s], unless
@@ -85,30 +83,6 @@ probability = _number(float, 0.0, 1.0, "a probability in [0, 1]")
 def _csv(value: str | None) -> list[str] | None:
     """A comma-separated option (``--connect a,b``) as its list; None when not given."""
     return value.split(",") if value else None
-
-
-def shipped_configs() -> dict[str, Path]:
-    """Stack files that ship with auv-hil, by name (file stem)."""
-    root = Path(str(resources.files("configs")))
-    return {p.stem: p for p in sorted(root.glob("*.yaml"))}
-
-
-def find_config(name: str | None) -> Path:
-    """A path, or the name of a shipped config; None means the default scenario."""
-    shipped = shipped_configs()
-    if name is None:
-        for default in DEFAULT_SCENARIOS:
-            if default in shipped:
-                return shipped[default]
-        raise ConfigError("no default scenario ships with this installation")
-    path = Path(name)
-    if path.exists():
-        return path
-    if name in shipped:
-        return shipped[name]
-    raise ConfigError(
-        f"{name}: no such file, and no shipped config of that name (shipped: {', '.join(shipped)})"
-    )
 
 
 def parse_sets(items: list[str]) -> dict[str, Any]:
@@ -703,10 +677,6 @@ def build_parser() -> argparse.ArgumentParser:
         "--connect", metavar="ENDPOINTS", help="router endpoints (default tcp/127.0.0.1:7447)"
     )
     p.set_defaults(func=cmd_fault)
-
-    from runtime.campaign.command import add_parser as add_campaign
-
-    add_campaign(sub)
 
     for ep in entry_points(group=COMMAND_GROUP):
         try:

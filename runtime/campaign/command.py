@@ -52,7 +52,7 @@ def run_campaign(
     from runtime.campaign.execute import Progress, check_workers, ray_available, run_all
     from runtime.campaign.results import complete_rows, write_csv, write_report
     from runtime.campaign.run import finished_row
-    from runtime.cli import find_config
+    from runtime.scenarios import find_config
 
     campaign = spec_mod.load(Path(path), find_config)
     if workers is None:  # one per core on Ray, else one after another in this process
@@ -117,7 +117,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    """Register ``hil campaign`` on the ``hil`` subcommands."""
+    """Register ``hil campaign`` on the ``hil`` subcommands (an ``auv_hil.commands`` entry
+    point: the CLI knows no campaign, a campaign runs ``hil sim`` through the CLI)."""
     p = sub.add_parser("campaign", help="Monte Carlo sweep of a stack on Ray, every run checked")
     p.add_argument("spec", help="campaign YAML (configs/campaigns/...)")
     p.add_argument("--out", help="results folder (default campaigns/<name>)")
