@@ -27,6 +27,7 @@ from runtime import lifeline
 from runtime.config import ConfigError, Stack
 from runtime.errors import explain, require_mcap
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
+from runtime.progress import ProgressLine
 from runtime.scenarios import DEFAULT_SCENARIOS, find_config
 
 if TYPE_CHECKING:
@@ -177,17 +178,21 @@ def cmd_sim(args: argparse.Namespace) -> int:
         for name, values in run_metadata(stack, info).items():
             recorder.metadata(name, values)
 
+    line = ProgressLine(duration)
+
     def progress(t: float) -> None:
         if not args.quiet:
-            print(f"\rt = {t:8.1f} / {duration:g} s", end="", file=sys.stderr, flush=True)
+            line.update(t, f"t = {t:8.1f} / {duration:g} s")
 
+    # a terminal's line every 10 s of run time; a log's at each tenth of the run
+    every = inprocess.PROGRESS_EVERY_S if line.tty else duration / line.pace.steps
     try:
-        result = inprocess.run(stack, duration, recorder, epoch, progress)
+        result = inprocess.run(stack, duration, recorder, epoch, progress, every)
     finally:
         if recorder is not None:
             recorder.finish()
     if not args.quiet:
-        print(file=sys.stderr)
+        line.close(result.t_end, f"t = {result.t_end:8.1f} / {duration:g} s")
     report(result, stack, path)
     return result.code
 

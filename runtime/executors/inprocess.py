@@ -26,6 +26,9 @@ log = logging.getLogger("hil.sim")
 
 Progress = Callable[[float], None]
 
+PROGRESS_EVERY_S = 10.0
+"""Run time between two calls of the progress callback [s], by default."""
+
 
 def run(
     stack: Stack,
@@ -33,8 +36,10 @@ def run(
     recorder: RunLog | None = None,
     epoch_ns: int = 0,
     progress: Progress | None = None,
+    progress_every: float = PROGRESS_EVERY_S,
 ) -> RunResult:
-    """Run ``stack`` until a node asks to stop or ``duration`` [s] of run time has passed."""
+    """Run ``stack`` until a node asks to stop or ``duration`` [s] of run time has passed;
+    ``progress`` is called with the run time [s] at its start and every ``progress_every`` [s]."""
     registry = Registry(stack.schema_dirs())
     bindings = [Binding(stack.build(name), registry, epoch_ns, "inprocess") for name in stack.nodes]
     readers: dict[str, list[Binding]] = {}
@@ -65,6 +70,7 @@ def run(
     t_ns = 0
     stop: tuple[bool, str] | None = None
     next_progress = 0
+    progress_every_ns = max(1, round(progress_every * NS))
     nobody: list[Binding] = []
     try:
         while end_ns is None or t_ns < end_ns:
@@ -103,7 +109,7 @@ def run(
                 break
             if progress is not None and t_ns >= next_progress:
                 progress(t_ns / NS)
-                next_progress += 10 * NS
+                next_progress += progress_every_ns
             t_ns += base
         for binding in bindings:
             final = binding.final_stats(stats_period)
