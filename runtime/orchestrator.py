@@ -194,7 +194,9 @@ class Orchestrator:
         self.interrupted = threading.Event()
         self._argv: dict[str, list[str]] = {}
         self.children: dict[str, Child] = {}
-        self.status = StatusBoard(list(stack.nodes), period=options.status_period)
+        self.status = StatusBoard(
+            list(stack.nodes), period=options.status_period, duration=options.duration
+        )
         self.health = Health(
             {
                 name: NodeHealth.of(name, stack.config["nodes"][name], name in self.local)

@@ -1,8 +1,9 @@
 """The live status board of ``hil up``: one line per node with rate, jitter, drops and state.
 
-On a terminal the block is redrawn in place once per period; otherwise (a pipe, a CI log) a
-plain block with the run time is printed every ``plain_every`` periods, so the log stays
-readable.
+On a terminal the block is redrawn in place once per period; otherwise (a pipe, a CI log) one
+plain line sums it up at each tenth of the run (or every ``PLAIN_PERIOD_S`` of wall time when
+the run has no duration; runtime/progress.py), so the log stays readable, and the whole block
+is printed once at the end.
 """
 
 from __future__ import annotations
@@ -11,18 +12,25 @@ import sys
 import threading
 from typing import TextIO
 
+from runtime.progress import Pace
+
 
 class StatusBoard:
     """Latest ``hil.NodeStats`` per node, printed by a background thread."""
 
     def __init__(
-        self, nodes: list[str], period: float = 1.0, out: TextIO | None = None, plain_every: int = 5
+        self,
+        nodes: list[str],
+        period: float = 1.0,
+        out: TextIO | None = None,
+        duration: float | None = None,
     ) -> None:
         self.nodes = list(nodes)
         self.period = period
         self.out = out or sys.stderr
         self.tty = self.out.isatty()
-        self.plain_every = plain_every
+        self.duration = duration
+        self.pace = Pace(duration)
         self.stats: dict[str, dict] = {}
         self.states: dict[str, str] = dict.fromkeys(nodes, "starting")
         self.sim_time = 0.0
@@ -53,6 +61,28 @@ class StatusBoard:
             )
         return out
 
+    def summary(self) -> str:
+        """The board as one plain line: run time, node states (the names of those not alive),
+        the worst jitter, and overruns and drops summed over the nodes."""
+        end = f" / {self.duration:g}" if self.duration else ""
+        states: dict[str, list[str]] = {}
+        for name in self.nodes:
+            states.setdefault(self.states.get(name, "?"), []).append(name)
+        said = [
+            f"{len(names)} {state}" + ("" if state == "alive" else f" ({', '.join(names)})")
+            for state, names in states.items()
+        ]
+        stats = [(name, self.stats[name]) for name in self.nodes if name in self.stats]
+        line = f"t = {self.sim_time:.2f}{end} s: {', '.join(said)}"
+        if stats:
+            worst, most = max(stats, key=lambda item: item[1].get("jitter_p99_s", 0.0))
+            line += (
+                f"; jitter p99 up to {1e3 * most.get('jitter_p99_s', 0.0):.2f} ms ({worst})"
+                f"; overruns {sum(one['overruns'] for _, one in stats)}"
+                f", drops {sum(one['rejects'] for _, one in stats)}"
+            )
+        return line
+
     def draw(self) -> None:
         lines = self.lines()
         if self.tty:
@@ -65,11 +95,12 @@ class StatusBoard:
         self.out.flush()
 
     def _loop(self) -> None:
-        n = 0
         while not self._stop.wait(self.period):
-            n += 1
-            if self.tty or n % self.plain_every == 0:
+            if self.tty:
                 self.draw()
+            elif self.pace.due(self.sim_time):
+                self.out.write(self.summary() + "\n")
+                self.out.flush()
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._loop, name="status", daemon=True)
