@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import os
 import signal
-import sys
 import time
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -24,6 +23,7 @@ from typing import Any, TextIO
 
 from runtime.campaign.run import Job, error_row, execute, finished_row, job_data
 from runtime.config import ConfigError
+from runtime.progress import ProgressLine
 
 Row = dict[str, Any]
 OnRow = Callable[[Row], None]
@@ -52,12 +52,13 @@ def overran(now: float, submitted: float, started: float | None, time_limit: flo
 
 
 class Progress:
-    """Runs done / failed / left, runs per minute and time left: a bar on a terminal, else lines."""
+    """Runs done / failed / left, runs per minute and time left: a bar on a terminal, else one
+    line at each tenth of the runs (runtime/progress.py)."""
 
     def __init__(self, total: int, stream: TextIO | None = None, skipped: int = 0) -> None:
         self.total = total
-        self.stream = stream or sys.stderr
-        self.tty = self.stream.isatty()
+        self.display = ProgressLine(total, stream)
+        self.tty = self.display.tty
         self.done = skipped
         self.failed = 0
         self.skipped = skipped
@@ -76,20 +77,19 @@ class Progress:
         )
 
     def count(self, row: Row) -> None:
-        """One more run finished; print where the campaign stands."""
+        """One more run finished; show where the campaign stands."""
         self.done += 1
         self.failed += row.get("result") != "pass"
         if self.tty:
             width = 30
             filled = round(width * self.done / max(self.total, 1))
             bar = "#" * filled + "." * (width - filled)
-            print(f"\r[{bar}] {self.line()}", end="", file=self.stream, flush=True)
+            self.display.update(self.done, f"[{bar}] {self.line()}")
         else:
-            print(f"{row['id']} {row['result']}: {self.line()}", file=self.stream, flush=True)
+            self.display.update(self.done, self.line())
 
     def close(self) -> None:
-        if self.tty:
-            print(file=self.stream, flush=True)
+        self.display.close()
 
 
 def ray_available() -> bool:
