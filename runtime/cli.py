@@ -24,18 +24,18 @@ import yaml
 
 from runtime import config as config_mod
 from runtime import lifeline
-from runtime.config import ConfigError, Stack, shipped_configs
+from runtime.config import ConfigError, Stack
 from runtime.errors import explain, require_mcap
 from runtime.executors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_RUNTIME, RunResult
+from runtime.progress import ProgressLine
+from runtime.scenarios import DEFAULT_SCENARIOS, find_config
 
 if TYPE_CHECKING:
     import zenoh
 
-DEFAULT_SCENARIOS = ("waypoints_current", "demo")
-"""``hil up`` with no argument runs the first of these that ships in configs/."""
-
 COMMAND_GROUP = "auv_hil.commands"
-"""Entry points that add subcommands: each is called with the subparsers to register on."""
+"""Entry points that add subcommands: each is called with the subparsers to register on
+(``hil campaign`` from runtime/campaign/command.py, the bridge's tools from nodes/bridge/)."""
 
 TOOL_CONNECT_TIMEOUT_S = 3.0
 """How long the tools (topics, echo, fault, arm, estop) wait for a router [s], unless
@@ -84,17 +84,6 @@ probability = _number(float, 0.0, 1.0, "a probability in [0, 1]")
 def _csv(value: str | None) -> list[str] | None:
     """A comma-separated option (``--connect a,b``) as its list; None when not given."""
     return value.split(",") if value else None
-
-
-def find_config(name: str | None) -> Path:
-    """A path, or the name of a shipped config; None means the default scenario."""
-    shipped = shipped_configs()
-    if name is None:
-        for default in DEFAULT_SCENARIOS:
-            if default in shipped:
-                return shipped[default]
-        raise ConfigError("no default scenario ships with this installation")
-    return config_mod.find_stack(name)
 
 
 def parse_sets(items: list[str]) -> dict[str, Any]:
@@ -193,17 +182,21 @@ def cmd_sim(args: argparse.Namespace) -> int:
         for name, values in run_metadata(stack, info).items():
             recorder.metadata(name, values)
 
+    line = ProgressLine(duration)
+
     def progress(t: float) -> None:
         if not args.quiet:
-            print(f"\rt = {t:8.1f} / {duration:g} s", end="", file=sys.stderr, flush=True)
+            line.update(t, f"t = {t:8.1f} / {duration:g} s")
 
+    # a terminal's line every 10 s of run time; a log's at each tenth of the run
+    every = inprocess.PROGRESS_EVERY_S if line.tty else duration / line.pace.steps
     try:
-        result = inprocess.run(stack, duration, recorder, epoch, progress)
+        result = inprocess.run(stack, duration, recorder, epoch, progress, every)
     finally:
         if recorder is not None:
             recorder.finish()
     if not args.quiet:
-        print(file=sys.stderr)
+        line.close(result.t_end, f"t = {result.t_end:8.1f} / {duration:g} s")
     report(result, stack, path)
     return result.code
 
@@ -271,7 +264,7 @@ def drop_if_unstarted(logs: Path, stack_file: Path) -> None:
 
 def cmd_node(args: argparse.Namespace) -> int:
     lifeline.bind()
-    from runtime.process import run_process
+    from runtime.executors.dispatch import run_process
 
     if (args.name is None) == (args.process is None):
         raise ConfigError("hil node: give a node name or --process NAME (one of the two)")
@@ -694,9 +687,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_fault)
 
-    from runtime.campaign.command import add_parser as add_campaign
-
-    add_campaign(sub)
     from runtime.scaffold import add_parser as add_new
 
     add_new(sub)
