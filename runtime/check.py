@@ -14,6 +14,7 @@ Times are seconds and rates hertz in every figure; the file stores integer nanos
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import struct
@@ -253,6 +254,9 @@ def run_figures(run: RunLog) -> dict[str, Any]:
     times = [v for t in logs for v in (min(t.log_time), max(t.log_time))]
     pubs = [v for t in logs for v in (min(t.publish_time), max(t.publish_time))]
     epoch = int(meta["epoch_ns"]) if meta.get("epoch_ns", "").isdigit() else None
+    failure = None
+    with contextlib.suppress(ValueError, TypeError):
+        failure = json.loads(run.metadata.get("recording", {}).get("failure", "null"))
     figures: dict[str, Any] = {
         "name": meta.get("name", ""),
         "clock_mode": meta.get("clock_mode", ""),
@@ -260,8 +264,10 @@ def run_figures(run: RunLog) -> dict[str, Any]:
         "epoch_ns": epoch,
         "messages": sum(len(t.log_time) for t in run.topics.values()),
         "topics": len(run.topics),
-        "truncated": run.truncated is not None,
+        "truncated": run.truncated is not None or failure is not None,
         "truncated_reason": run.truncated,
+        "truncated_at_s": None,
+        "recording_failure": failure,
         "complete": "recording" in run.metadata,
         "duration_s": None,
         "clock_skew_max_s": None,
@@ -270,6 +276,8 @@ def run_figures(run: RunLog) -> dict[str, Any]:
     }
     if times:
         figures["duration_s"] = (max(times) - (epoch if epoch is not None else min(times))) / NS
+        if figures["truncated"]:
+            figures["truncated_at_s"] = figures["duration_s"]
         skew = max(
             int(np.max(np.abs(np.asarray(t.log_time) - np.asarray(t.publish_time)))) for t in logs
         )
@@ -461,6 +469,19 @@ def _num(value: float | None, digits: int = 2) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+def truncation_line(run: Mapping[str, Any]) -> str:
+    """Where and why a run file stops short, in one line."""
+    at = run.get("truncated_at_s")
+    where = f" at t = {at:.1f} s" if at is not None else ""
+    failure = run.get("recording_failure")
+    if failure:
+        kept = "closed and indexed" if failure.get("closed") else "cut short"
+        why = f"{failure.get('reason', '?')} (the recording stopped; the file is {kept})"
+    else:
+        why = f"{run['truncated_reason']} (the file ends without its summary)"
+    return f"TRUNCATED{where}: {why}; figures are of what was read"
+
+
 def table(figures: Mapping[str, Any], verdicts: list[Verdict], path: Path) -> str:
     """The readable report: run line, topic table, plug-in figures, failing and passing bounds."""
     run = figures["run"]
@@ -469,7 +490,7 @@ def table(figures: Mapping[str, Any], verdicts: list[Verdict], path: Path) -> st
         f"{run['messages']} messages on {run['topics']} topics over {_num(run['duration_s'], 1)} s",
     ]
     if run["truncated"]:
-        lines.append(f"TRUNCATED: {run['truncated_reason']}; figures are of what was read")
+        lines.append(truncation_line(run))
     lines.append(
         f"file: summary {run['summary']}, chunk indexes {run['chunk_indexes']}, message indexes "
         f"{run['message_indexes']}, statistics {run['statistics']}, recording metadata "

@@ -4,11 +4,18 @@ and reading their messages back fast (``read_messages``).
 Chunks are zstd-compressed and closed at ``chunk_size`` bytes or every ``flush_period`` seconds
 of wall time, whichever comes first, so a crash loses at most the last second: every finished
 chunk, with its message index, is already on disk and readable.
+
+A write that fails (no space, an I/O error, a read-only file system, the file deleted) stops the
+writing, not the run: ``McapLog`` raises the error once, drops what comes after, and ``finish``
+closes the file as far as the disk allows: the half-written chunk is cut off, then the summary
+and indexes of what was written go in; where even that fails, the file ends after its last
+complete record (a clean cut that ``hil recover`` reads to the end).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno as errno_codes
 import json
 import os
 import select
@@ -19,6 +26,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Collection, Iterable, Iterator
+from dataclasses import asdict, dataclass
 from io import BytesIO
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -220,8 +228,118 @@ class RunLog:
         return dict(self._last_seq)
 
 
+@dataclass
+class WriteFailure:
+    """Why writing a run file stopped, when, and what the file kept."""
+
+    reason: str
+    """What went wrong, in a few words: ``no space left on device``, ``the file was deleted``."""
+    errno: int | None
+    log_time: int
+    """Log time of the last message handed over before the failure [ns]."""
+    kept: int = 0
+    """Messages in the file (the half-written chunk's are not)."""
+    lost: int = 0
+    """Messages handed over that are not in the file (the cut chunk's, and every later one)."""
+    closed: bool = False
+    """The file got its summary and indexes after the failure (else it ends in a clean cut)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def failure_reason(error: OSError) -> str:
+    """An ``OSError`` in a few lower-case words (``no space left on device``)."""
+    if error.errno is not None:
+        return os.strerror(error.errno).lower()
+    return str(error) or type(error).__name__
+
+
+class _Disk:
+    """The file under mcap's writer: every ``write`` goes to the disk whole or raises (no short
+    writes lost), and it notes where the last complete write ended (``good``), where it began
+    and with which record, and since when a write is under way (``busy_since``, for a stall)."""
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.pos = 0
+        self.good = 0
+        self.last_start = 0
+        self.last_opcode = -1
+        self.busy_since: float | None = None
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        start = self.pos
+        self.busy_since = time.monotonic()
+        try:
+            while view:
+                view = view[os.write(self.fd, view) :]
+                self.pos = start + len(data) - len(view)
+        finally:
+            self.busy_since = None
+        self.last_start, self.good = start, self.pos
+        self.last_opcode = data[0] if data else -1
+        return len(data)
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        pass
+
+    def cut(self, offset: int) -> bool:
+        """Shorten the file to ``offset`` and write on from there; False where the disk refuses
+        (a read-only file system: nothing past ``good`` reached it then)."""
+        try:
+            os.ftruncate(self.fd, offset)
+            os.lseek(self.fd, offset, os.SEEK_SET)
+        except OSError:
+            return False
+        self.pos = self.good = self.last_start = offset
+        return True
+
+    def gone(self) -> bool:
+        """The file has no name any more (deleted, or its folder removed)."""
+        try:
+            return os.fstat(self.fd).st_nlink == 0
+        except OSError:
+            return True
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            os.close(self.fd)
+
+
+RESERVE_BYTES = 262144
+"""Room held beside a run file (``.<name>.reserve``) and given back when a write fails, so that
+a full disk still takes the summary and indexes of what was written [bytes]."""
+
+
+def _reserve(path: Path) -> Path | None:
+    """Hold ``RESERVE_BYTES`` of the disk in a hidden file beside ``path``; None where the disk
+    has not that much room, or does not allocate ahead."""
+    spare = path.with_name(f".{path.name}.reserve")
+    try:
+        fd = os.open(spare, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    except OSError:
+        return None
+    try:
+        os.posix_fallocate(fd, 0, RESERVE_BYTES)
+    except OSError:
+        with contextlib.suppress(OSError):
+            spare.unlink()
+        return None
+    finally:
+        os.close(fd)
+    return spare
+
+
 class McapLog(RunLog):
-    """An open MCAP file for one run. Not thread-safe: one writer thread owns it."""
+    """An open MCAP file for one run. Not thread-safe: one writer thread owns it.
+
+    A failed write raises once (``failure`` then says why and when); later writes are dropped
+    and counted, and ``finish`` closes the file as far as the disk allows."""
 
     def __init__(
         self,
@@ -235,7 +353,8 @@ class McapLog(RunLog):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.registry = registry
         self.vehicle = vehicle
-        self._file = open(self.path, "wb")  # noqa: SIM115  (closed in finish)
+        self._file = _Disk(self.path)
+        self._spare = _reserve(self.path)
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="auv-hil")
         self._add_message = fast_add_message(self._writer)
@@ -248,6 +367,10 @@ class McapLog(RunLog):
         self._last_seq: dict[str, int] = {}
         self.first_seq: dict[str, int] = {}
         self.finished = False
+        self.failure: WriteFailure | None = None
+        self._last_log_time = 0
+        self._cut = True
+        """The file could be cut back after the failure (not on a read-only file system)."""
 
     def _channel(self, topic: str, type_name: str | None) -> int:
         channel = self._channels.get(topic)
@@ -271,33 +394,98 @@ class McapLog(RunLog):
 
     def write_many(self, messages: Iterable[Record]) -> None:
         """``write`` each of ``messages`` in order, in one call (a tick's worth in ``hil sim``);
-        the flush period is looked at once, after them."""
+        the flush period is looked at once, after them. After a failed write each message is
+        only counted as lost."""
+        if self.failure is not None:
+            self._drop(messages)
+            return
         channels = self._channels
         add = self._add_message
         last_seq = self._last_seq
         n = 0
-        for topic, type_name, data, log_time, publish_time, seq in messages:
-            channel = channels.get(topic)
-            if channel is None:
-                channel = self._channel(topic, type_name)
-            add(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
-            n += 1
-            last = last_seq.get(topic)
-            if last is None:
-                self.first_seq[topic] = last_seq[topic] = seq
-            elif seq > last:
-                if seq > last + 1:
-                    self.seq_gaps[topic] = self.seq_gaps.get(topic, 0) + (seq - last - 1)
-                last_seq[topic] = seq
+        log_time = self._last_log_time
+        try:
+            for topic, type_name, data, log_time, publish_time, seq in messages:
+                channel = channels.get(topic)
+                if channel is None:
+                    channel = self._channel(topic, type_name)
+                n += 1
+                add(channel, log_time, data, publish_time, seq & 0xFFFFFFFF)
+                last = last_seq.get(topic)
+                if last is None:
+                    self.first_seq[topic] = last_seq[topic] = seq
+                elif seq > last:
+                    if seq > last + 1:
+                        self.seq_gaps[topic] = self.seq_gaps.get(topic, 0) + (seq - last - 1)
+                    last_seq[topic] = seq
+        except OSError as error:
+            self.count += n
+            self._last_log_time = log_time
+            self._fail(failure_reason(error), error.errno)
+            raise
         self.count += n
+        self._last_log_time = log_time
         self.maybe_flush()
 
+    def _drop(self, messages: Iterable[Record]) -> None:
+        """Count messages that come after a failure (and keep their seqs: they did arrive)."""
+        assert self.failure is not None
+        for topic, _, _, _, _, seq in messages:
+            self.failure.lost += 1
+            if seq > self._last_seq.get(topic, -1):
+                self._last_seq[topic] = seq
+
     def maybe_flush(self) -> None:
-        """Close the current chunk if the flush period has passed."""
+        """Close the current chunk if the flush period has passed (and see that the file still
+        has a name: a deleted file or folder takes every later write with it)."""
         now = time.monotonic()
-        if now - self._last_flush >= self.flush_period:
-            self._writer.flush()
+        if self.failure is None and now - self._last_flush >= self.flush_period:
             self._last_flush = now
+            if self._file.gone():
+                folder = self.path.parent.is_dir()
+                reason = "the file was deleted" if folder else "its folder was removed"
+                self._fail(reason, errno_codes.ENOENT)
+                raise FileNotFoundError(errno_codes.ENOENT, reason, str(self.path))
+            try:
+                self._writer.flush()
+            except OSError as error:
+                self._fail(failure_reason(error), error.errno)
+                raise
+
+    def _unwritten(self) -> int:
+        """Messages in the chunk being built (not on disk yet)."""
+        chunk = getattr(self._writer, "_Writer__chunk_builder", None)
+        return int(getattr(chunk, "num_messages", 0))
+
+    def _fail(self, reason: str, errno: int | None) -> None:
+        """Stop writing: cut the half-written chunk off, forget it, and note what was kept."""
+        lost = self._unwritten()
+        self.failure = WriteFailure(reason, errno, self._last_log_time, self.count - lost, lost)
+        disk = self._file
+        if disk.last_opcode == Opcode.CHUNK and lost:  # its chunk is in, its index is not
+            disk.good = disk.last_start
+        self._cut = disk.cut(disk.good)
+        self._forget_chunk()
+        self._release()
+
+    def _forget_chunk(self) -> None:
+        """Drop the chunk being built from mcap's writer, and its messages from the statistics,
+        so that the summary written after a failure describes exactly what is in the file."""
+        writer = self._writer
+        chunk = getattr(writer, "_Writer__chunk_builder", None)
+        stats = getattr(writer, "_Writer__statistics", None)
+        indices = getattr(writer, "_Writer__chunk_indices", None)
+        builder = getattr(writer, "_Writer__record_builder", None)
+        if chunk is None or stats is None or indices is None:
+            return
+        for channel, index in chunk.message_indices.items():
+            stats.channel_message_counts[channel] -= len(index.records)
+            stats.message_count -= len(index.records)
+        stats.chunk_count = len(indices)
+        stats.message_end_time = max((c.message_end_time for c in indices), default=0)
+        chunk.reset()
+        if builder is not None:
+            builder.end()  # records that never reached the disk
 
     def metadata(self, name: str, values: dict[str, Any]) -> None:
         """Write a metadata record; non-string values are stored as JSON text."""
@@ -310,22 +498,68 @@ class McapLog(RunLog):
         )
 
     def finish(self, extra: dict[str, Any] | None = None) -> None:
-        """Write the gap counts and the summary, and close the file."""
+        """Write the gap counts and the summary, and close the file. After a failure: as far as
+        the disk allows (``failure.closed`` says whether the summary went in); a failure here
+        is raised after that."""
         if self.finished:
             return
-        self.metadata(
-            "recording",
-            {
-                "messages": self.count,
-                "seq_gaps": self.seq_gaps,
-                "first_seq": self.first_seq,
-                "last_seq": self._last_seq,
-                **(extra or {}),
-            },
-        )
-        self._writer.finish()
-        self._file.close()
         self.finished = True
+        record = {
+            "messages": self.count,
+            "seq_gaps": self.seq_gaps,
+            "first_seq": self.first_seq,
+            "last_seq": self._last_seq,
+            **(extra or {}),
+        }
+        raised: OSError | None = None
+        try:
+            if self.failure is None:
+                try:
+                    self._close(record)
+                    return
+                except OSError as error:
+                    self._fail(failure_reason(error), error.errno)
+                    raised = error
+            failure = self.failure
+            assert failure is not None
+            record.update(messages=failure.kept, failure=failure.as_dict())
+            if self._cut and not self._file.gone():
+                try:
+                    self._close(record)
+                    failure.closed = True
+                except OSError:
+                    pass
+        finally:
+            self._file.close()
+            self._release()
+        if raised is not None:
+            raise raised
+
+    def _release(self) -> None:
+        """Give the reserve back to the disk."""
+        if self._spare is not None:
+            with contextlib.suppress(OSError):
+                self._spare.unlink()
+            self._spare = None
+
+    def _close(self, record: dict[str, Any]) -> None:
+        """The last chunk, the ``recording`` metadata and the summary; a failed write after the
+        chunk cuts the file back to the chunk's end, and mcap's writer forgets the metadata."""
+        writer = self._writer
+        writer.flush()  # the last chunk: a failure here loses it as any other
+        mark = self._file.good
+        indexes = getattr(writer, "_Writer__metadata_indexes", [])
+        stats = getattr(writer, "_Writer__statistics", None)
+        held = len(indexes), getattr(stats, "metadata_count", 0)
+        try:
+            self.metadata("recording", record)
+            writer.finish()
+        except OSError:
+            self._cut = self._file.cut(mark)
+            del indexes[held[0] :]
+            if stats is not None:
+                stats.metadata_count = held[1]
+            raise
 
 
 class WriterProcess(RunLog):
