@@ -150,10 +150,14 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
     """Print how the run ended, and what each node type has to say about the recording."""
     print(f"{stack.name}: {result.reason} (t = {result.t_end:.2f} s, exit {result.code})")
     recorder = result.details.get("recorder")
+    failure = (recorder or {}).get("failure")
+    if failure:
+        print(recording_stopped(failure, path))
     if path is not None and path.exists():
         gaps = recorder.get("seq_gaps", {}) if recorder else {}
         count = recorder.get("messages") if recorder else result.messages
-        print(f"recorded {count} messages to {path}" + (f"; seq gaps {gaps}" if gaps else ""))
+        if not failure:
+            print(f"recorded {count} messages to {path}" + (f"; seq gaps {gaps}" if gaps else ""))
         for cls in {type(node) for node in stack.nodes.values()}:
             for line in cls.summarize(stack.config, path):
                 print(line)
@@ -163,6 +167,21 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
         print(f"spec (hil check): {spec} ({why})")
     for name, tail in result.details.get("logs", {}).items():
         print(f"--- last lines of {name}'s log ---\n{tail}", file=sys.stderr)
+
+
+def recording_stopped(failure: dict, path: Path | None) -> str:
+    """The end-of-run line of a recording that stopped: when, why, and what the file kept."""
+    name = path.name if path is not None else "the run file"
+    if failure.get("closed"):
+        state = "closed and indexed"
+    elif path is not None and path.exists():
+        state = f"cut short: `hil recover {path}` reads them all"
+    else:
+        state = "the file is gone"
+    return (
+        f"recording stopped at t = {failure.get('t', 0):.1f} s: {failure['reason']} "
+        f"({failure['kept']:,} messages kept in {name}, {state})"
+    )
 
 
 def cmd_sim(args: argparse.Namespace) -> int:

@@ -77,6 +77,12 @@ RUNTIME_SCHEMA: dict = {
                 "dir": {"type": "string", "default": "runs"},
                 "chunk_size": {"type": "integer", "minimum": 1024, "default": 262144},
                 "flush_period": {"type": "number", "exclusiveMinimum": 0, "default": 1.0},
+                "stall_s": {
+                    "type": "number",
+                    "exclusiveMinimum": 0,
+                    "default": 5.0,
+                    "description": "a write that takes longer is reported as a stall [s]",
+                },
             },
         },
         "schemas": {"type": "array", "items": {"type": "string"}, "default": []},

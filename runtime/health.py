@@ -120,6 +120,32 @@ class Health:
         self.sink: Callable[[dict], bool] | None = None
         """Publishes one ``health/nodes`` payload (True when it did); None: not published."""
         self.next_publish = 0.0
+        self.recording: dict | None = None
+        """The recorder's entry in ``health/nodes`` once its recording is in trouble."""
+
+    def recording_news(self, news: dict) -> None:
+        """The recorder's word on its recording (failed, degraded, alive again): log it on
+        stderr (not on the disk that failed), show it on the status line, publish it."""
+        state, reason, t = news["state"], str(news.get("reason", "")), float(news.get("t", 0))
+        line = f"recording {'stopped' if state == 'failed' else state} at t = {t:.1f} s: {reason}"
+        if state == "alive":
+            log.warning("%s (%s)", line, news.get("path", ""))
+            self.status.notes.pop(RECORDER, None)
+        else:
+            log.error("%s (%s)", line, news.get("path", ""))
+            self.status.notes[RECORDER] = line.upper() if state == "failed" else line
+        self.recording = {
+            "name": RECORDER,
+            "state": state,
+            "alive": True,
+            "local": True,
+            "deaths": 0,
+            "restarts": 0,
+            "policy": "record",
+            "since": t,
+            "reason": reason[:200],
+        }
+        self.publish(state if state != "alive" else "back", RECORDER, reason)
 
     def on_token(self, sample: zenoh.Sample) -> None:
         """Liveliness callback (transport thread): queue the change for ``check``."""
@@ -235,7 +261,8 @@ class Health:
         if self.sink is None or self.mode == "lockstep":
             return
         payload = {
-            "nodes": [h.entry() for h in self.nodes.values()],
+            "nodes": [h.entry() for h in self.nodes.values()]
+            + ([self.recording] if self.recording else []),
             "event": event,
             "node": node,
             "reason": reason[:200],

@@ -56,6 +56,7 @@ from runtime.config import ConfigError, Stack, parse_clock
 from runtime.executors import (
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_RECORDING,
     EXIT_RUNTIME,
     RunResult,
     Watch,
@@ -65,7 +66,7 @@ from runtime.executors import (
 from runtime.health import Health, NodeHealth
 from runtime.node import NS
 from runtime.process import query_info
-from runtime.recorder import RECORDER, Recorder
+from runtime.recorder import RECORDER, Recorder, room_warning
 from runtime.schema import Check, Invalid, compile_schema
 from runtime.status import StatusBoard
 
@@ -187,6 +188,8 @@ class Orchestrator:
         self._inject_pubs: dict[str, zenoh.Publisher] = {}
         self.session: zenoh.Session | None = None
         self.acks: queue.SimpleQueue = queue.SimpleQueue()
+        self.recording_news: queue.SimpleQueue = queue.SimpleQueue()
+        """The recorder's word on its recording while the run goes on (``_on_ack``)."""
         self.markers = lockstep.MarkerInbox()
         self.frontier = lockstep.Frontier({name: i for i, name in enumerate(stack.nodes)})
         """Lockstep: every node's progress as the markers tell it."""
@@ -265,6 +268,11 @@ class Orchestrator:
         known = name in self.stack.nodes or name in self.stack.processes()
         if ack is None or not (name == RECORDER or (known and "seqs" in ack)):
             return
+        news = ack.get("recording")
+        if name == RECORDER and not ack.get("final") and isinstance(news, dict):
+            if news.get("state") in ("failed", "degraded", "alive"):
+                self.recording_news.put(news)
+            return
         self.acks.put((name, ack))
 
     def _on_request(self, sample: zenoh.Sample) -> None:
@@ -333,8 +341,18 @@ class Orchestrator:
         data = self.registry.encode(type_name, payload, t_abs, seq)
         pub.put(data, attachment=attachment(t_abs, seq, t_abs))
 
+    def _hear_recorder(self) -> None:
+        """What the recorder said of its recording since the last look (``Health``)."""
+        while True:
+            try:
+                news = self.recording_news.get_nowait()
+            except queue.Empty:
+                return
+            self.health.recording_news(news)
+
     def _serve(self) -> None:
         """Main-loop chores: hand queued fault requests to their nodes, publish health."""
+        self._hear_recorder()
         while True:
             try:
                 node, fault = self.faults.get_nowait()
@@ -373,8 +391,9 @@ class Orchestrator:
         return Watch(self.interrupted, self.health.check, chores, set_time)
 
     def _serve_faults(self) -> None:
-        """Lockstep's chores: queued fault requests only (lockstep publishes no health)."""
-        if not self.faults.empty():
+        """Lockstep's chores: queued fault requests and the recorder's news (lockstep publishes
+        no health)."""
+        if not self.faults.empty() or not self.recording_news.empty():
             self._serve()
 
     def _lockstep(self) -> tuple[int, str, float]:
@@ -439,6 +458,10 @@ class Orchestrator:
             stop_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "stop"))
             finish_pub = transport.reliable_publisher(session, keys.clock(self.vehicle, "finish"))
             connect = transport.connect_endpoints({"listen": local} if local else zsec)
+            if self.record is not None:
+                short = room_warning(self.stack, self.record, self.options.duration)
+                if short:
+                    log.warning("%s", short)
             self._spawn_all(stack_file, connect)
             self.status.start()
             try:
@@ -459,10 +482,14 @@ class Orchestrator:
                 for thing in attached:
                     thing.close()
             del subs
+        self.health.sink = None  # the session is closed: news of the shutdown is only logged
+        self._hear_recorder()
         if code == EXIT_RUNTIME:
             for name, child in self.children.items():
                 if child.popen.returncode not in (0, None) or name in reason:
                     details.setdefault("logs", {})[name] = child.tail()
+        if code == EXIT_OK and details.get("recorder", {}).get("failure"):
+            code = EXIT_RECORDING
         return RunResult(
             code, reason, t_end, details.get("recorder", {}).get("messages", 0), details
         )

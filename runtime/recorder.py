@@ -15,6 +15,13 @@ the identity ``recorder`` (its liveliness token, its acknowledgements, and the o
 ``@clock/finish`` to end it), and inside a satellite's orchestrator with no identity
 (``identity=None``), where it holds no token, sends no acknowledgement and is ended by
 ``close``: each host so keeps a file of what it saw, also while the link between them is cut.
+
+A write that fails (no space, an I/O error, a read-only file system, the file deleted) stops the
+recording, not the run: the recorder says so at once on its acknowledgement key (``recording``:
+state ``failed``, the reason and the run time), which ``hil up`` shows on its status line, on
+``health/nodes`` and on its stderr, then drains and drops what still arrives, so the transport
+never waits on a dead disk, and closes the file as far as the disk allows (``McapLog``). A write
+that takes longer than ``record.stall_s`` is reported as ``degraded`` while it lasts.
 """
 
 from __future__ import annotations
@@ -49,6 +56,41 @@ INBOX_CAPACITY = 65536
 
 INBOX_POLL_S = 0.002
 """Lockstep: the writer's sleep when its FIFO is empty [s]."""
+
+BYTES_PER_MESSAGE = 64
+"""What one message takes in a run file, for the estimate at start [bytes]: 53 measured on
+``positioning`` under ``hil sim`` (zstd chunks), rounded up for real-time stamps."""
+
+FILE_OVERHEAD_BYTES = 1 << 20
+"""Schemas, metadata, indexes and the summary of a run file, for the estimate [bytes]."""
+
+
+def estimate_bytes(stack: Stack, duration_s: float) -> int:
+    """The size of a run file of ``stack`` over ``duration_s``, from the graph's rates."""
+    per_s = sum(port.rate or 0.0 for port in stack.topics().values())
+    per_s += len(stack.nodes) / stack.config["clock"].get("stats_period", 1.0)
+    return FILE_OVERHEAD_BYTES + round(per_s * duration_s * BYTES_PER_MESSAGE)
+
+
+def room_warning(stack: Stack, path: Path, duration_s: float | None) -> str | None:
+    """One line when the disk of ``path`` has less room than the run needs, else None."""
+    if not duration_s:
+        return None
+    import shutil
+
+    folder = path.parent if path.parent.exists() else Path(".")
+    free = shutil.disk_usage(folder).free
+    need = estimate_bytes(stack, duration_s)
+    if free >= need:
+        return None
+    return (
+        f"recording: {path} needs about {_mb(need)} for {duration_s:g} s of this stack, and "
+        f"{folder} has {_mb(free)} free: the recording will stop when the disk is full"
+    )
+
+
+def _mb(size: int) -> str:
+    return f"{size / 1e6:.1f} MB"
 
 
 def versions() -> dict[str, str]:
@@ -127,6 +169,9 @@ class Recorder:
         self.summary: dict[str, Any] = {}
         """What ``_close`` found: messages, seq gaps, what was missing at the end, the path."""
         self.done = threading.Event()
+        self.stall_s = float(record.get("stall_s", 5.0))
+        self.trouble = ""
+        """What is wrong with the recording now ("" when nothing is)."""
         data = keys.all_data(self.vehicle)
         self._inbox: zenoh.Subscriber | None = None
         if self.lockstep:
@@ -148,6 +193,8 @@ class Recorder:
             self._token = session.liveliness().declare_token(
                 keys.node_token(self.vehicle, identity)
             )
+        self._watch = threading.Thread(target=self._watch_stalls, name="mcap-stall", daemon=True)
+        self._watch.start()
 
     def now(self) -> int:
         """Receive time in the run's clock domain [ns]. In lockstep the run time is the latest
@@ -211,13 +258,13 @@ class Recorder:
             try:
                 key, data, t_recv, header = self._next(timeout=0.2)
             except queue.Empty:
-                log_.maybe_flush()
+                self._guarded(log_.maybe_flush)
                 if expect is not None and (self._caught_up(expect) or time.monotonic() > deadline):
                     break
                 continue
             if key == "@meta":
                 for name, values in run_metadata(self.stack, json.loads(data)).items():
-                    log_.metadata(name, values)
+                    self._guarded(log_.metadata, name, values)
                 continue
             if key == "@finish":
                 request = json.loads(data)
@@ -229,16 +276,62 @@ class Recorder:
             topic = key[prefix:]
             if header is None:
                 header = peek_header(data)
-            if header is None:
-                self.unparsed += 1
-                log_.write(topic, None, data, t_recv, t_recv, 0)
-            else:
-                log_.write(
-                    topic, types.get(topic) or keys.runtime_type(topic), data, t_recv, *header[:2]
-                )
+            try:
+                if header is None:
+                    self.unparsed += 1
+                    log_.write(topic, None, data, t_recv, t_recv, 0)
+                else:
+                    type_name = types.get(topic) or keys.runtime_type(topic)
+                    log_.write(topic, type_name, data, t_recv, *header[:2])
+            except OSError:
+                self._report_failure()
             if expect is not None and self._caught_up(expect):
                 break
         self._close(expect or {})
+
+    def _guarded(self, write: Any, *args: Any) -> None:
+        """A write to the file; a failure is reported, never raised (the run goes on)."""
+        try:
+            write(*args)
+        except OSError:
+            self._report_failure()
+
+    def _report_failure(self) -> None:
+        """Say at once that the recording stopped, why and when (the file says the rest)."""
+        failure = self.log.failure
+        if failure is None:
+            return
+        t = max(0, failure.log_time - self.epoch) / 1e9
+        self.trouble = f"recording stopped at t = {t:.1f} s: {failure.reason}"
+        log.error("%s (%s)", self.trouble, self.log.path)
+        self._tell({"state": "failed", "reason": failure.reason, "t": t})
+
+    def _tell(self, recording: dict[str, Any]) -> None:
+        """Publish the recording's state on the acknowledgement key (``hil up`` shows it)."""
+        if self._ack is not None:
+            recording["path"] = str(self.log.path)
+            self._ack.put(json.dumps({"final": False, "recording": recording}))
+
+    def _watch_stalls(self) -> None:
+        """Report a write that takes longer than ``stall_s``, and its end."""
+        disk = self.log._file
+        stalled = False
+        while not self.done.wait(min(0.5, self.stall_s / 4)):
+            since = disk.busy_since
+            took = 0.0 if since is None else time.monotonic() - since
+            if took > self.stall_s and not stalled and self.log.failure is None:
+                stalled = True
+                reason = f"a write has stalled for more than {self.stall_s:g} s"
+                log.error("recording: %s (%s)", reason, self.log.path)
+                self._tell({"state": "degraded", "reason": reason, "t": self._run_time()})
+            elif stalled and since is None:
+                stalled = False
+                log.warning("recording: the stalled write went through (%s)", self.log.path)
+                if self.log.failure is None:
+                    self._tell({"state": "alive", "reason": "writing again", "t": self._run_time()})
+
+    def _run_time(self) -> float:
+        return max(0, self.now() - self.epoch) / 1e9
 
     def _caught_up(self, expect: dict[str, int]) -> bool:
         have = self.log.last_seqs()
@@ -247,14 +340,21 @@ class Recorder:
     def _close(self, expect: dict[str, int]) -> None:
         have = self.log.last_seqs()
         missing = {t: s - have.get(t, -1) for t, s in expect.items() if have.get(t, -1) < s}
-        self.log.finish({"unparsed": self.unparsed, "missing_at_end": missing})
+        try:
+            self.log.finish({"unparsed": self.unparsed, "missing_at_end": missing})
+        except OSError:
+            self._report_failure()
+        failure = self.log.failure
         self.summary = {
             "final": True,
-            "messages": self.log.count,
+            "messages": self.log.count if failure is None else failure.kept,
             "seq_gaps": self.log.seq_gaps,
             "missing_at_end": missing,
             "path": str(self.log.path),
         }
+        if failure is not None:
+            t = max(0, failure.log_time - self.epoch) / 1e9
+            self.summary["failure"] = {**failure.as_dict(), "t": t}
         if self._ack is not None:
             self._ack.put(json.dumps(self.summary))
         self.done.set()

@@ -26,6 +26,8 @@ class StatusBoard:
         self.stats: dict[str, dict] = {}
         self.states: dict[str, str] = dict.fromkeys(nodes, "starting")
         self.sim_time = 0.0
+        self.notes: dict[str, str] = {}
+        """Lines under the nodes' (the recording's trouble), by what they are about."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._drawn = 0
@@ -51,6 +53,7 @@ class StatusBoard:
                 f"  jitter p99 {1e3 * s.get('jitter_p99_s', 0.0):6.2f} ms"
                 f"  overruns {s['overruns']:<4} drops {s['rejects']}"
             )
+        out += [f"  {name:<12} {note}" for name, note in list(self.notes.items())]
         return out
 
     def draw(self) -> None:

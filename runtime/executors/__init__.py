@@ -11,6 +11,8 @@ EXIT_MISSION_FAILED = 1
 EXIT_CONFIG = 2
 EXIT_RUNTIME = 3
 EXIT_NETWORK = 4
+EXIT_RECORDING = 5
+"""The mission ran (and would have exited 0), but its recording is incomplete."""
 EXIT_INTERRUPTED = 130
 
 
