@@ -31,6 +31,8 @@ from mcap.stream_reader import StreamReader
 
 from runtime.codec import Registry, Reject
 from runtime.config import ConfigError, find_spec, read_yaml, shipped_specs
+from runtime.errors import UnreadableRun
+from runtime.mcap_log import run_files
 from runtime.node import NS, resolve_type
 from runtime.schema import SchemaError
 
@@ -118,13 +120,35 @@ def _records(path: Path) -> Iterator[Any]:
 
 
 def read_run(path: Path, validate: bool = True) -> RunLog:
-    """Read every record of ``path`` in file order; a file cut short yields what it holds."""
+    """Read every record of ``path`` in file order (every file of a split run in turn, when
+    ``path`` is a folder or a glob); a file cut short yields what it holds."""
     run = RunLog(Path(path))
+    files = run_files(path)
+    hygiene = []
+    for one in files:
+        before = sum(len(t.log_time) for t in run.topics.values())
+        cut = _read_file(run, one, validate)
+        run.truncated = run.truncated or cut
+        count = sum(len(t.log_time) for t in run.topics.values()) - before
+        hygiene.append(_hygiene(one, count, cut))
+    run.hygiene = {
+        "summary": all(h["summary"] for h in hygiene),
+        "chunk_indexes": sum(h["chunk_indexes"] for h in hygiene),
+        "message_indexes": all(h["message_indexes"] for h in hygiene),
+        "statistics": all(h["statistics"] for h in hygiene),
+    }
+    if len(files) > 1:
+        run.hygiene["files"] = len(files)
+    return run
+
+
+def _read_file(run: RunLog, path: Path, validate: bool) -> str | None:
+    """The records of one file into ``run``; why reading stopped early, or None."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[TopicLog, str]] = {}
     validator = _Validator()
     try:
-        for record in _records(run.path):
+        for record in _records(path):
             if isinstance(record, Schema):
                 schemas[record.id] = record
                 validator.add(record)
@@ -146,29 +170,28 @@ def read_run(path: Path, validate: bool = True) -> RunLog:
             elif isinstance(record, Metadata):
                 run.metadata[record.name] = dict(record.metadata)
     except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as error:
-        run.truncated = f"{type(error).__name__}: {error}"[:160] or "truncated"
-    run.hygiene = _hygiene(run)
-    return run
+        return f"{type(error).__name__}: {error}"[:160] or "truncated"
+    return None
 
 
-def _hygiene(run: RunLog) -> dict[str, Any]:
-    """Summary, chunk and message indexes and statistics, read through the index."""
+def _hygiene(path: Path, count: int, cut: str | None) -> dict[str, Any]:
+    """Summary, chunk and message indexes and statistics of one file (``count`` messages read),
+    read through the index."""
     out: dict[str, Any] = {
         "summary": False,
         "chunk_indexes": 0,
         "message_indexes": False,
         "statistics": False,
     }
-    if run.truncated:
+    if cut:
         return out
     try:
-        with open(run.path, "rb") as stream:
+        with open(path, "rb") as stream:
             summary = make_reader(stream).get_summary()
     except (McapError, EOFError, ValueError, OSError, struct.error):
         return out
     if summary is None:
         return out
-    count = sum(len(t.log_time) for t in run.topics.values())
     out["summary"] = True
     out["chunk_indexes"] = len(summary.chunk_indexes)
     out["message_indexes"] = bool(summary.chunk_indexes) and all(
@@ -584,7 +607,12 @@ def write_plots(path: Path, folder: Path) -> list[Path]:
 
 def run_cli(path: Path, spec: str | None, plots: str | None, as_json: bool) -> int:
     """``hil check``: print the table (or JSON), write plots if asked, return the exit code."""
-    if not Path(path).exists():
+    try:
+        files = run_files(path)
+    except UnreadableRun as error:
+        print(f"hil check: {error}")
+        return EXIT_FAIL
+    if not files[0].exists():
         print(f"hil check: {path}: no such file")
         return EXIT_FAIL
     result = check(Path(path), Path(spec) if spec else None)

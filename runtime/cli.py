@@ -120,6 +120,10 @@ def load_stack(args: argparse.Namespace, identity: str | None = None) -> Stack:
         overrides["clock.mode"] = args.clock
     if getattr(args, "listen", None):
         overrides["zenoh.listen"] = _csv(args.listen)
+    if getattr(args, "split_size", None):
+        overrides["record.split.size"] = args.split_size
+    if getattr(args, "split_duration", None):
+        overrides["record.split.duration"] = args.split_duration
     stack = config_mod.load(find_config(args.config), overrides)
     for warning in stack.warnings:
         log.warning("config: %s", warning)
@@ -151,22 +155,34 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
     print(f"{stack.name}: {result.reason} (t = {result.t_end:.2f} s, exit {result.code})")
     recorder = result.details.get("recorder")
     failure = (recorder or {}).get("failure")
+    files = [Path(f) for f in (recorder or {}).get("files", [])]
+    if files:  # a split run: the set reads as one run through a glob
+        path = files[0].with_name(f"{path.stem}-*{path.suffix}") if path is not None else None
     if failure:
-        print(recording_stopped(failure, path))
-    if path is not None and path.exists():
+        print(recording_stopped(failure, files[-1] if files else path))
+    if path is not None and files:
+        if not failure:
+            print(f"recorded {recorder.get('messages')} messages to {len(files)} files: {path}")
+        _summaries(stack, path)
+    elif path is not None and path.exists():
         gaps = recorder.get("seq_gaps", {}) if recorder else {}
         count = recorder.get("messages") if recorder else result.messages
         if not failure:
             print(f"recorded {count} messages to {path}" + (f"; seq gaps {gaps}" if gaps else ""))
-        for cls in {type(node) for node in stack.nodes.values()}:
-            for line in cls.summarize(stack.config, path):
-                print(line)
-        from runtime.check import spec_for
-
-        spec, why = spec_for(stack.config)
-        print(f"spec (hil check): {spec} ({why})")
+        _summaries(stack, path)
     for name, tail in result.details.get("logs", {}).items():
         print(f"--- last lines of {name}'s log ---\n{tail}", file=sys.stderr)
+
+
+def _summaries(stack: Stack, path: Path) -> None:
+    """What each node type has to say about the recorded run, and the spec it is held to."""
+    for cls in {type(node) for node in stack.nodes.values()}:
+        for line in cls.summarize(stack.config, path):
+            print(line)
+    from runtime.check import spec_for
+
+    spec, why = spec_for(stack.config)
+    print(f"spec (hil check): {spec} ({why})")
 
 
 def recording_stopped(failure: dict, path: Path | None) -> str:
@@ -187,7 +203,7 @@ def recording_stopped(failure: dict, path: Path | None) -> str:
 def cmd_sim(args: argparse.Namespace) -> int:
     from runtime.codec import Registry
     from runtime.executors import inprocess
-    from runtime.mcap_log import McapLog, RunLog, WriterProcess
+    from runtime.mcap_log import RunLog, SplitLog, WriterProcess, open_log
     from runtime.recorder import run_metadata
 
     args.clock = "inprocess"
@@ -204,8 +220,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
     recorder: RunLog | None = None
     if path is not None:
         chunk, flush = stack.config["record"]["chunk_size"], stack.config["record"]["flush_period"]
-        if args.writer == "inline":
-            recorder = McapLog(path, Registry(stack.schema_dirs()), stack.vehicle, chunk, flush)
+        if args.writer == "inline" or stack.config["record"]["split"]:  # one that splits
+            registry = Registry(stack.schema_dirs())
+            recorder = open_log(path, registry, stack.vehicle, stack.config["record"])
         else:
             recorder = WriterProcess(path, stack.schema_dirs(), stack.vehicle, chunk, flush)
         info = {"mode": "inprocess", "warp": 0, "epoch_ns": epoch}
@@ -223,6 +240,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
             recorder.finish()
     if not args.quiet:
         print(file=sys.stderr)
+    if isinstance(recorder, SplitLog):
+        result.details["recorder"] = {
+            "files": [str(p) for p in recorder.paths],
+            "messages": recorder.count,
+        }
     report(result, stack, path)
     return result.code
 
@@ -320,8 +342,10 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from runtime.check import run_cli
+    from runtime.mcap_log import run_files
 
-    require_mcap(Path(args.run))
+    for one in run_files(args.run):
+        require_mcap(one)
     return run_cli(Path(args.run), args.spec, args.plots, args.json)
 
 
@@ -369,7 +393,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     def names(value: str | None) -> list[str]:
         return [n for n in (value or "").split(",") if n]
 
-    require_mcap(Path(args.run))
+    from runtime.mcap_log import run_files
+
+    for one in run_files(args.run):
+        require_mcap(one)
     options = ReplayOptions(
         rate=args.rate,
         topics=args.topics or None,
@@ -510,6 +537,16 @@ def tool_login_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def split_args(p: argparse.ArgumentParser) -> None:
+    """``--split-size`` and ``--split-duration``: ``record.split`` from the command line."""
+    p.add_argument(
+        "--split-size", metavar="SIZE", help="start a new file at this size (512MB, 2GiB)"
+    )
+    p.add_argument(
+        "--split-duration", type=positive, metavar="S", help="start a new file every S s"
+    )
+
+
 def foxglove_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--foxglove",
@@ -554,6 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
             "--record", metavar="PATH", help="MCAP output (default runs/<name>-<time>.mcap)"
         )
         p.add_argument("--no-record", action="store_true", help="do not record")
+        split_args(p)
         p.add_argument(
             "--epoch-ns", type=non_negative_int, help="time of t = 0 in the log [ns] (default: now)"
         )
@@ -610,6 +648,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("record", help="record a running stack to MCAP")
     p.add_argument("config", help="stack YAML or shipped config name")
     p.add_argument("--out", required=True, help="MCAP output path")
+    split_args(p)
     p.add_argument(
         "--connect", metavar="ENDPOINTS", help="router endpoints (default: the config's)"
     )

@@ -83,6 +83,22 @@ RUNTIME_SCHEMA: dict = {
                     "default": 5.0,
                     "description": "a write that takes longer is reported as a stall [s]",
                 },
+                "split": {
+                    "type": "object",
+                    "default": {},
+                    "description": "close one file and open the next at a size or a duration",
+                    "properties": {
+                        "size": {
+                            "type": "string",
+                            "description": "bytes per file: 512MB, 2GiB, 1048576",
+                        },
+                        "duration": {
+                            "type": "number",
+                            "exclusiveMinimum": 0,
+                            "description": "run time per file [s]",
+                        },
+                    },
+                },
             },
         },
         "schemas": {"type": "array", "items": {"type": "string"}, "default": []},
@@ -641,7 +657,26 @@ def _stack_schema(classes: Mapping[str, type[Node]]) -> dict:
     return schema
 
 
+_UNITS = {"": 1, "B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12,
+          "KIB": 1 << 10, "MIB": 1 << 20, "GIB": 1 << 30, "TIB": 1 << 40}  # fmt: skip
+
+
+def parse_size(text: str | int, where: str = "record.split.size") -> int:
+    """A size in bytes from ``512MB``, ``2GiB`` or a plain number of bytes (at least 64 KiB)."""
+    match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([A-Za-z]*)\s*", str(text))
+    unit = match.group(2).upper() if match else None
+    if match is None or unit not in _UNITS:
+        raise ConfigError(f"{where}: expected a size such as 512MB or 2GiB, got {text!r}")
+    size = int(float(match.group(1)) * _UNITS[unit])
+    if size < 65536:
+        raise ConfigError(f"{where}: expected at least 64KiB, got {text!r}")
+    return size
+
+
 def _resolve_graph(stack: Stack) -> None:
+    split = stack.config.get("record", {}).get("split") or {}
+    if "size" in split:
+        parse_size(split["size"])
     for name in stack.config["nodes"]:
         try:
             node = stack.build(name)

@@ -121,13 +121,20 @@ class Recorded(NamedTuple):
 
 
 def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator[Recorded]:
-    """The messages of ``topics`` (every topic when None) in file order.
+    """The messages of ``topics`` (every topic when None) in file order, over every file of a
+    split run when ``path`` is a folder or a glob (``run_files``).
 
     What mcap's reader gives with ``log_time_order=False``, several times faster: mcap's record
     classes read the channels, chunks and messages, chunks are decompressed as mcap does, but a
     chunk's messages are split with one ``struct`` call each, only the wanted ones are kept, and
     the indexes are skipped, not parsed. A file cut short yields what it holds, then raises
     (``EndOfFile``, a ``McapError``; a record that does not parse, ``ValueError``)."""
+    for one in run_files(path):
+        yield from _read_file(one, topics)
+
+
+def _read_file(path: Path, topics: Collection[str] | None) -> Iterator[Recorded]:
+    """``read_messages`` of one file."""
     want = None if topics is None else set(topics)
     channels: dict[int, tuple[str, str] | None] = {}
     """Channel id -> (topic, type) of a wanted channel, None for the others."""
@@ -372,6 +379,16 @@ class McapLog(RunLog):
         self._cut = True
         """The file could be cut back after the failure (not on a read-only file system)."""
 
+    def written(self) -> int:
+        """Bytes of the file so far, the chunk being built included."""
+        chunk = getattr(self._writer, "_Writer__chunk_builder", None)
+        building = getattr(getattr(chunk, "record_writer", None), "_buffer", None)
+        return self._file.pos + (building.tell() if building is not None else 0)
+
+    def busy_since(self) -> float | None:
+        """Monotonic time a write under way began (None: none is)."""
+        return self._file.busy_since
+
     def _channel(self, topic: str, type_name: str | None) -> int:
         channel = self._channels.get(topic)
         if channel is not None:
@@ -560,6 +577,154 @@ class McapLog(RunLog):
             if stats is not None:
                 stats.metadata_count = held[1]
             raise
+
+
+def part_path(path: Path, index: int) -> Path:
+    """The ``index``-th file of a run split from ``path``: ``run.mcap`` -> ``run-003.mcap``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}-{index:03d}{path.suffix or '.mcap'}")
+
+
+def run_files(path: Path | str) -> list[Path]:
+    """The files of one run: ``path`` itself, every ``*.mcap`` of a folder (recovered copies and
+    hidden files left out), or what a glob matches; in name order, which is recording order."""
+    text = str(path)
+    if any(c in text for c in "*?["):
+        import glob
+
+        found = sorted(Path(p) for p in glob.glob(text) if Path(p).is_file())
+    elif Path(text).is_dir():
+        found = sorted(
+            p
+            for p in Path(text).glob("*.mcap")
+            if not p.name.startswith(".") and not p.name.endswith(".recovered.mcap")
+        )
+    else:
+        return [Path(text)]
+    if not found:
+        from runtime.errors import UnreadableRun
+
+        raise UnreadableRun(f"{text}: no MCAP files there")
+    return found
+
+
+class SplitLog(RunLog):
+    """A run written as a set of files (``part_path``): the next one is opened when the current
+    one reaches ``size`` bytes or ``duration`` of log time, between two messages, so that no
+    message is lost or written twice across a cut. Each file is a complete MCAP file of its
+    own: the run's metadata records, its own schemas and channels, a ``recording`` record with
+    its part number and counts."""
+
+    def __init__(
+        self,
+        path: Path,
+        registry: Registry,
+        vehicle: str,
+        chunk_size: int = 262144,
+        flush_period: float = 1.0,
+        size: int | None = None,
+        duration: float | None = None,
+    ) -> None:
+        self.path = Path(path)
+        self.args = (registry, vehicle, chunk_size, flush_period)
+        self.size = size
+        self.duration_ns = round(duration * 1e9) if duration else None
+        self.paths: list[Path] = []
+        self._meta: list[tuple[str, dict[str, Any]]] = []
+        self._before = 0
+        """Messages in the files closed so far."""
+        self.count = 0
+        self.seq_gaps: dict[str, int] = {}
+        self.first_seq: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}
+        self.finished = False
+        self._start = 0
+        """Log time of the current file's first message [ns]."""
+        self._part: McapLog = self._open()
+
+    def _open(self) -> McapLog:
+        path = part_path(self.path, len(self.paths))
+        self.paths.append(path)
+        part = McapLog(path, *self.args)
+        for name, values in self._meta:
+            part.metadata(name, values)
+        return part
+
+    @property
+    def failure(self) -> WriteFailure | None:
+        failure = self._part.failure
+        if failure is None:
+            return None
+        return WriteFailure(**{**failure.as_dict(), "kept": self._before + failure.kept})
+
+    def busy_since(self) -> float | None:
+        return self._part.busy_since()
+
+    def write_many(self, messages: Iterable[Record]) -> None:
+        """Each message to the current file, the next file opened before a message that would
+        take the current one past its size or duration."""
+        last_seq = self._last_seq
+        for message in messages:
+            topic, _, _, log_time, _, seq = message
+            part = self._part
+            if part.failure is None and part.count:
+                full = self.size is not None and part.written() >= self.size
+                late = self.duration_ns is not None and log_time - self._start >= self.duration_ns
+                if full or late:
+                    self._next()
+            if not self._part.count:
+                self._start = log_time
+            self._part.write_many((message,))
+            if self._part.failure is None:
+                self.count += 1
+            last = last_seq.get(topic)
+            if last is None:
+                self.first_seq[topic] = last_seq[topic] = seq
+            elif seq > last:
+                if seq > last + 1:
+                    self.seq_gaps[topic] = self.seq_gaps.get(topic, 0) + (seq - last - 1)
+                last_seq[topic] = seq
+
+    def _next(self) -> None:
+        part = self._part
+        part.finish({"part": len(self.paths) - 1})
+        self._before += part.count
+        self._part = self._open()
+
+    def maybe_flush(self) -> None:
+        self._part.maybe_flush()
+
+    def metadata(self, name: str, values: dict[str, Any]) -> None:
+        """A metadata record in the current file and in every later one."""
+        self._meta.append((name, values))
+        self._part.metadata(name, values)
+
+    def finish(self, extra: dict[str, Any] | None = None) -> None:
+        """Close the last file; its ``recording`` record also holds the whole set's counts."""
+        if self.finished:
+            return
+        self.finished = True
+        failure = self._part.failure
+        if failure is not None:
+            self.count = self._before + failure.kept
+        whole = {"files": [p.name for p in self.paths], "messages": self.count}
+        self._part.finish({**(extra or {}), "part": len(self.paths) - 1, "set": whole})
+        if self._part.failure is not None:
+            self.count = self._before + self._part.failure.kept
+
+
+def open_log(
+    path: Path, registry: Registry, vehicle: str, record: dict[str, Any]
+) -> McapLog | SplitLog:
+    """The run log the ``record`` section asks for: one file, or a split set of them."""
+    split = record.get("split") or {}
+    args = (path, registry, vehicle, record["chunk_size"], record["flush_period"])
+    if not split:
+        return McapLog(*args)
+    from runtime.config import parse_size
+
+    size = parse_size(split["size"]) if "size" in split else None
+    return SplitLog(*args, size=size, duration=split.get("duration"))
 
 
 class WriterProcess(RunLog):

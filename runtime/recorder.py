@@ -46,7 +46,7 @@ from runtime.acl import RECORDER
 from runtime.codec import Registry, parse_attachment, peek_header
 from runtime.config import Stack
 from runtime.executors import realtime
-from runtime.mcap_log import McapLog
+from runtime.mcap_log import SplitLog, open_log
 from runtime.process import query_info
 
 log = logging.getLogger("hil.recorder")
@@ -151,13 +151,7 @@ class Recorder:
         self.vehicle = stack.vehicle
         self.info = info
         record = stack.config["record"]
-        self.log = McapLog(
-            path,
-            Registry(stack.schema_dirs()),
-            self.vehicle,
-            record["chunk_size"],
-            record["flush_period"],
-        )
+        self.log = open_log(path, Registry(stack.schema_dirs()), self.vehicle, record)
         self.types = topic_types(stack)
         self.queue: queue.SimpleQueue = queue.SimpleQueue()
         self.unparsed = 0
@@ -314,10 +308,9 @@ class Recorder:
 
     def _watch_stalls(self) -> None:
         """Report a write that takes longer than ``stall_s``, and its end."""
-        disk = self.log._file
         stalled = False
         while not self.done.wait(min(0.5, self.stall_s / 4)):
-            since = disk.busy_since
+            since = self.log.busy_since()
             took = 0.0 if since is None else time.monotonic() - since
             if took > self.stall_s and not stalled and self.log.failure is None:
                 stalled = True
@@ -352,6 +345,8 @@ class Recorder:
             "missing_at_end": missing,
             "path": str(self.log.path),
         }
+        if isinstance(self.log, SplitLog):
+            self.summary["files"] = [str(p) for p in self.log.paths]
         if failure is not None:
             t = max(0, failure.log_time - self.epoch) / 1e9
             self.summary["failure"] = {**failure.as_dict(), "t": t}

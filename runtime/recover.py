@@ -24,6 +24,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from runtime.errors import UnreadableRun, require_mcap
+from runtime.mcap_log import run_files
 
 CHUNK_SIZE = 262144
 """Chunk size of the rewritten file [bytes], the recorder's default."""
@@ -160,11 +161,19 @@ def _copy(stream: BinaryIO, writer: Writer, result: Recovery) -> None:
 
 
 def run_cli(source: Path, output: Path | None) -> int:
-    """Entry point of ``hil recover``: 0 when a file was written, 1 when the input is unusable."""
+    """Entry point of ``hil recover``: 0 when every file was written, 1 when an input is
+    unusable. A folder or a glob (a split run) recovers each of its files, into the folder
+    ``output`` when given (else beside each)."""
     try:
-        result = recover(source, output)
+        files = run_files(source)
+        if len(files) > 1 and output is not None:
+            output.mkdir(parents=True, exist_ok=True)
+        for one in files:
+            out = output
+            if len(files) > 1 and output is not None:
+                out = output / one.name
+            print(recover(one, out).summary())
     except (UnreadableRun, ValueError, OSError) as error:
         print(f"hil recover: {error}")
         return EXIT_UNREADABLE
-    print(result.summary())
     return EXIT_OK

@@ -37,6 +37,7 @@ from mcap.reader import NonSeekingReader
 from runtime import acl, keys, transport
 from runtime.codec import attachment
 from runtime.config import set_dotted
+from runtime.mcap_log import run_files
 from runtime.node import NS
 
 log = logging.getLogger("hil.replay")
@@ -106,13 +107,15 @@ class Recorded:
 def load(path: Path, topics: list[str] | None, start: float | None, end: float | None) -> Recorded:
     """The messages of ``topics`` (all: None) stamped in [start, end) of run time, stamp order.
 
-    A file cut short gives what it holds. Everything is held in memory (a 900 s run of the
-    AUV stack is about 320,000 messages, some 100 MB).
+    A file cut short gives what it holds; a folder or a glob gives every file of a split run.
+    Everything is held in memory (a 900 s run of the AUV stack is about 320,000 messages,
+    some 100 MB).
     """
     metadata: dict[str, dict[str, str]] = {}
     schemas: dict[str, tuple[str, bytes]] = {}
     messages: list[Logged] = []
-    with open(path, "rb") as stream:
+    files = run_files(path)
+    with open(files[0], "rb") as stream:
         reader = NonSeekingReader(stream)
         try:
             for record in reader.iter_metadata():
@@ -122,21 +125,22 @@ def load(path: Path, topics: list[str] | None, start: float | None, end: float |
     epoch = int(metadata.get("run", {}).get("epoch_ns", "0"))
     lo = epoch + round(start * NS) if start is not None else None
     hi = epoch + round(end * NS) if end is not None else None
-    with open(path, "rb") as stream:
-        reader = NonSeekingReader(stream)
-        try:
-            for schema, channel, message in reader.iter_messages(
-                topics=topics, log_time_order=False
-            ):
-                t = message.publish_time
-                if (lo is not None and t < lo) or (hi is not None and t >= hi):
-                    continue
-                name = schema.name if schema is not None else ""
-                if schema is not None:
-                    schemas[channel.topic] = (name, schema.data)
-                messages.append(Logged(channel.topic, name, message.data, t, message.sequence))
-        except (McapError, EOFError, ValueError, struct.error) as error:
-            log.warning("%s: read what was there (%s)", path, error)
+    for one in files:
+        with open(one, "rb") as stream:
+            reader = NonSeekingReader(stream)
+            try:
+                for schema, channel, message in reader.iter_messages(
+                    topics=topics, log_time_order=False
+                ):
+                    t = message.publish_time
+                    if (lo is not None and t < lo) or (hi is not None and t >= hi):
+                        continue
+                    name = schema.name if schema is not None else ""
+                    if schema is not None:
+                        schemas[channel.topic] = (name, schema.data)
+                    messages.append(Logged(channel.topic, name, message.data, t, message.sequence))
+            except (McapError, EOFError, ValueError, struct.error) as error:
+                log.warning("%s: read what was there (%s)", one, error)
     messages.sort(key=lambda m: m.stamp_ns)
     return Recorded(metadata, schemas, messages)
 
