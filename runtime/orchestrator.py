@@ -269,8 +269,8 @@ class Orchestrator:
         if ack is None or not (name == RECORDER or (known and "seqs" in ack)):
             return
         news = ack.get("recording")
-        if name == RECORDER and not ack.get("final") and isinstance(news, dict):
-            if news.get("state") in ("failed", "degraded", "alive"):
+        if name == RECORDER and not ack.get("final"):  # news, or its queue depth (for a soak)
+            if isinstance(news, dict) and news.get("state") in ("failed", "degraded", "alive"):
                 self.recording_news.put(news)
             return
         self.acks.put((name, ack))

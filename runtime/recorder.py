@@ -61,6 +61,9 @@ BYTES_PER_MESSAGE = 64
 """What one message takes in a run file, for the estimate at start [bytes]: 53 measured on
 ``positioning`` under ``hil sim`` (zstd chunks), rounded up for real-time stamps."""
 
+QUEUE_REPORT_S = 5.0
+"""How often the recorder says how many messages wait for its writer [s of wall time]."""
+
 FILE_OVERHEAD_BYTES = 1 << 20
 """Schemas, metadata, indexes and the summary of a run file, for the estimate [bytes]."""
 
@@ -307,9 +310,16 @@ class Recorder:
             self._ack.put(json.dumps({"final": False, "recording": recording}))
 
     def _watch_stalls(self) -> None:
-        """Report a write that takes longer than ``stall_s``, and its end."""
+        """Report a write that takes longer than ``stall_s``, and its end; every
+        ``QUEUE_REPORT_S`` the messages waiting for the writer (``queue``, on the
+        acknowledgement key: a long run's soak reads it)."""
         stalled = False
+        next_report = time.monotonic() + QUEUE_REPORT_S
         while not self.done.wait(min(0.5, self.stall_s / 4)):
+            if self._ack is not None and time.monotonic() >= next_report:
+                next_report += QUEUE_REPORT_S
+                depth = {"queue": self.queue.qsize(), "messages": self.log.count}
+                self._ack.put(json.dumps({"final": False, **depth}))
             since = self.log.busy_since()
             took = 0.0 if since is None else time.monotonic() - since
             if took > self.stall_s and not stalled and self.log.failure is None:

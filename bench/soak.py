@@ -1,0 +1,286 @@
+"""Soak: the way-point stack in real time for a long run (``--duration``, 300 s by default;
+3600 for the hour), recorded, with every process sampled while it runs.
+
+    python bench/soak.py [--duration 300] [--window 60] [--sample 5] [--profile DIR] [--json]
+
+Every ``--sample`` seconds: per process (orchestrator, recorder, each node group) the resident
+set (VmRSS), open file descriptors and threads, from /proc; and the recorder's queue (messages
+waiting for its writer, which it reports on its acknowledgement key every 5 s). After the run,
+from the MCAP file: seq gaps over every topic, the nodes' period jitter per ``--window`` (the
+median over the window's 1 s ``stats/<node>`` p99 figures, worst node), and the file's size per
+hour. Targets: RSS growth under 5 % after the first minute, zero seq gaps, the jitter of the
+last window within 20 % of the first's.
+
+The mission's ``timeout`` is set past ``--duration`` so that the run lasts the whole duration.
+``--profile DIR`` runs every child under cProfile (``DIR/<process>.prof``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from _common import (
+    _label,
+    emit,
+    free_port,
+    load_text,
+    median,
+    parser,
+    say,
+    table,
+    timed_orchestrator,
+)
+
+CONFIG = "waypoints_current"
+WARM_S = 60.0
+"""RSS growth is measured from this long after the start [s]: imports, buffers and caches
+settle in the first minute."""
+
+
+def _status(pid: int) -> dict[str, int]:
+    """VmRSS [kB] and Threads of ``pid`` from /proc/<pid>/status."""
+    out = {"rss_kb": 0, "threads": 0}
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                out["rss_kb"] = int(line.split()[1])
+            elif line.startswith("Threads:"):
+                out["threads"] = int(line.split()[1])
+    except OSError:
+        pass
+    return out
+
+
+def _tree(root: int) -> list[int]:
+    """``root`` and every process under it."""
+    kids: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                text = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            parent = int(text[text.rindex(")") + 2 :].split()[1])
+            kids.setdefault(parent, []).append(int(entry))
+    out, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        out.append(pid)
+        todo.extend(kids.get(pid, []))
+    return out
+
+
+class Sampler:
+    """Samples every process of the run (RSS, open files, threads) every ``period`` s."""
+
+    def __init__(self, root: int, period: float) -> None:
+        self.root, self.period = root, period
+        self.samples: list[dict[str, Any]] = []
+        self.queue: list[tuple[float, int]] = []
+        self.t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="soak-sampler", daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period):
+            t = time.monotonic() - self.t0
+            for pid in _tree(self.root):
+                name = "orchestrator" if pid == self.root else _label(pid)
+                try:
+                    files = len(os.listdir(f"/proc/{pid}/fd"))
+                except OSError:
+                    continue
+                self.samples.append({"t": t, "pid": pid, "name": name, "files": files,
+                                     **_status(pid)})  # fmt: skip
+
+    def on_queue(self, sample: Any) -> None:
+        try:
+            report = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if "queue" in report:
+            self.queue.append((time.monotonic() - self.t0, int(report["queue"])))
+
+    def start(self) -> Sampler:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+
+
+def processes(samples: list[dict[str, Any]], t_start: float) -> list[dict[str, Any]]:
+    """Per process: RSS after the first minute and at the end, growth, files and threads."""
+    rows = []
+    by_pid: dict[int, list[dict[str, Any]]] = {}
+    for s in samples:
+        by_pid.setdefault(s["pid"], []).append(s)
+    for series in by_pid.values():
+        name = series[0]["name"]
+        if name.startswith(("-m cProfile", "python")) and "hil" not in name:
+            continue
+        warm = [s for s in series if s["t"] - t_start >= WARM_S] or series
+        first, last = warm[0], series[-1]
+        span_h = max(1e-9, (last["t"] - first["t"]) / 3600)
+        growth = (last["rss_kb"] - first["rss_kb"]) / max(1, first["rss_kb"])
+        rows.append({
+            "process": name,
+            "rss_warm_mb": first["rss_kb"] / 1024,
+            "rss_end_mb": last["rss_kb"] / 1024,
+            "rss_growth_pct": 100 * growth,
+            "rss_growth_pct_per_h": 100 * growth / span_h,
+            "files_min": min(s["files"] for s in series),
+            "files_max": max(s["files"] for s in series),
+            "files_end": last["files"],
+            "threads_min": min(s["threads"] for s in series),
+            "threads_max": max(s["threads"] for s in series),
+        })  # fmt: skip
+    return sorted(rows, key=lambda r: r["process"])
+
+
+def from_file(path: Path, window_s: float) -> dict[str, Any]:
+    """Seq gaps per topic, jitter per window (worst node) and the file's size, from the MCAP."""
+    from runtime.check import collect, read_run
+    from runtime.mcap_log import read_messages
+
+    figures = collect(read_run(path, validate=False))
+    gaps = {t: f["seq_gaps"] for t, f in figures["topics"].items() if f["seq_gaps"]}
+    epoch = figures["run"]["epoch_ns"] or 0
+    per_window: dict[int, dict[str, list[float]]] = {}
+    for m in read_messages(path):
+        if not m.topic.startswith("stats/"):
+            continue
+        stats = json.loads(m.data)
+        k = int((m.publish_time - epoch) / 1e9 // window_s)
+        per_window.setdefault(k, {}).setdefault(stats["node"], []).append(
+            1e3 * stats.get("jitter_p99_s", 0.0)
+        )
+    windows = []
+    for k in sorted(per_window):
+        nodes = {node: median(v) for node, v in per_window[k].items()}
+        worst = max(nodes, key=nodes.get)
+        windows.append({"window": k, "from_s": k * window_s, "jitter_p99_ms": nodes[worst],
+                        "node": worst})  # fmt: skip
+    full = [w for w in windows if (w["window"] + 1) * window_s <= figures["run"]["duration_s"] + 1]
+    return {
+        "messages": figures["run"]["messages"],
+        "duration_s": figures["run"]["duration_s"],
+        "seq_gaps": gaps,
+        "windows": full or windows,
+        "bytes": path.stat().st_size,
+        "complete": figures["run"]["summary"] and not figures["run"]["truncated"],
+    }
+
+
+def measure(duration: float, window: float, period: float, profile: Path | None) -> dict:
+    folder = Path(tempfile.mkdtemp(prefix="soak-"))
+    record = folder / "soak.mcap"
+    port = free_port()
+    overrides = {
+        "zenoh.listen": [f"tcp/127.0.0.1:{port}"],
+        "nodes.supervisor.timeout": duration + 30,
+    }
+    sampler = Sampler(os.getpid(), period).start()
+    subs: list[Any] = []
+
+    def before_loop(orchestrator: Any) -> None:
+        from runtime import keys
+
+        key = keys.ack(orchestrator.vehicle, "recorder")
+        subs.append(orchestrator.session.declare_subscriber(key, sampler.on_queue))
+        sampler.t_start = time.monotonic() - sampler.t0  # type: ignore[attr-defined]
+
+    if profile is not None:
+        profile.mkdir(parents=True, exist_ok=True)
+    load_before = load_text()
+    say(
+        f"soak: {CONFIG} in real time for {duration:g} s, recorded to {record} (load {load_before})"
+    )
+    run = timed_orchestrator(CONFIG, overrides, clock="realtime", duration=duration,
+                             record=record, before_loop=before_loop,
+                             profile_dir=profile)  # fmt: skip
+    sampler.stop()
+    t_start = getattr(sampler, "t_start", 0.0)
+    recorded = from_file(record, window)
+    rows = processes(sampler.samples, t_start)
+    windows = recorded["windows"]
+    drift = windows[-1]["jitter_p99_ms"] / windows[0]["jitter_p99_ms"] - 1 if windows else None
+    queue = [q for _, q in sampler.queue]
+    hours = max(1e-9, (recorded["duration_s"] or duration) / 3600)
+    return {
+        "config": CONFIG,
+        "duration_s": duration,
+        "exit": run["code"],
+        "reason": run["reason"],
+        "wall_s": run["total_wall_s"],
+        "load_before": load_before,
+        "load_end": load_text(),
+        "mcap": str(record),
+        "messages": recorded["messages"],
+        "complete": recorded["complete"],
+        "seq_gaps": recorded["seq_gaps"],
+        "bytes_per_hour": recorded["bytes"] / hours,
+        "queue_max": max(queue, default=None),
+        "queue_last": queue[-1] if queue else None,
+        "queue_samples": len(queue),
+        "processes": rows,
+        "windows": windows,
+        "window_s": window,
+        "jitter_drift": drift,
+        "targets": {
+            "rss_growth<5% after the first minute": all(r["rss_growth_pct"] < 5 for r in rows),
+            "zero seq gaps": not recorded["seq_gaps"],
+            "last window jitter within 20% of the first": drift is not None and drift <= 0.2,
+        },
+    }
+
+
+def render(result: dict[str, Any]) -> str:
+    head = (
+        f"{result['config']} in real time for {result['duration_s']:g} s "
+        f"(exit {result['exit']}: {result['reason']}; wall {result['wall_s']:.0f} s); load "
+        f"before {result['load_before']}, end {result['load_end']}\n"
+        f"recorded {result['messages']:,} messages, complete {result['complete']}, "
+        f"{result['bytes_per_hour'] / 1e6:.1f} MB per hour; seq gaps {result['seq_gaps'] or 0}; "
+        f"recorder queue max {result['queue_max']} (last {result['queue_last']}, "
+        f"{result['queue_samples']} reports)"
+    )
+    procs = table(result["processes"], [
+        ("process", "process"), ("rss_warm_mb", "RSS at 1 min [MB]"),
+        ("rss_end_mb", "RSS at end [MB]"), ("rss_growth_pct", "growth [%]"),
+        ("rss_growth_pct_per_h", "growth [%/h]"), ("files_min", "fds min"),
+        ("files_max", "fds max"), ("threads_min", "threads min"), ("threads_max", "threads max"),
+    ], 2)  # fmt: skip
+    wins = table(result["windows"], [
+        ("from_s", "window from [s]"), ("jitter_p99_ms", "jitter p99 [ms]"), ("node", "worst node"),
+    ], 3)  # fmt: skip
+    drift = result["jitter_drift"]
+    targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
+    return (
+        f"{head}\n{procs}\n\njitter per {result['window_s']:g} s window (median of the 1 s "
+        f"p99, worst node):\n{wins}\nlast window against the first: "
+        f"{'-' if drift is None else f'{100 * drift:+.1f} %'}\ntargets: {targets}"
+    )
+
+
+def main() -> int:
+    p = parser(__doc__)
+    p.add_argument("--duration", type=float, default=300.0, help="run time [s] (default 300)")
+    p.add_argument("--window", type=float, help="jitter window [s] (default: min(300, D/5))")
+    p.add_argument("--sample", type=float, default=5.0, help="sampling period [s] (default 5)")
+    p.add_argument("--profile", type=Path, metavar="DIR", help="cProfile every child into DIR")
+    args = p.parse_args()
+    window = args.window or min(300.0, args.duration / 5)
+    emit(args, measure(args.duration, window, args.sample, args.profile), render)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
