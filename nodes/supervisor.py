@@ -71,6 +71,11 @@ class Supervisor(Node):
                 "items": {"type": "string"},
                 "description": "nodes whose loss is failsafe (default: navigation, controller)",
             },
+            "report_recording": {
+                "type": "boolean",
+                "default": False,
+                "description": "say on mission/status when the recording stopped or stalls",
+            },
         },
     }
 
@@ -128,6 +133,19 @@ class Supervisor(Node):
         self.reason = reason
         self.request_stop(ok, reason)
 
+    def recording_note(self, t: float, health: dict | None) -> str:
+        """With ``report_recording``: the recorder's trouble from a fresh ``health/nodes``
+        (real time only), for mission/status; else ''. The mission itself goes on."""
+        if not self.params["report_recording"] or health is None:
+            return ""
+        if t - self.stamp_time(health) > self.health_stale:
+            return ""
+        for entry in health["nodes"]:
+            if entry["name"] == "recorder" and entry["state"] in ("failed", "degraded"):
+                what = "stopped" if entry["state"] == "failed" else "degraded"
+                return f"; recording {what} at t = {entry['since']:.1f} s: {entry['reason']}"
+        return ""
+
     def thruster_note(self, t: float, bridge: dict | None) -> str:
         """What the thrusters say when they are not simply armed and commanded (their watchdog
         zeroing thrust, an e-stop, disarmed, no device), for mission/status; else ''."""
@@ -180,6 +198,7 @@ class Supervisor(Node):
             self._judge(t, distance)
         i = sw.sigma
         reason = self.reason + self.thruster_note(t, inputs["bridge/status"])
+        reason += self.recording_note(t, inputs.get(keys.HEALTH))
         return {
             "mission/target": {
                 "sigma": i,

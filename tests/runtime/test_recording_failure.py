@@ -13,14 +13,17 @@ is the same as on a good disk.
 from __future__ import annotations
 
 import collections
+import fcntl
 import hashlib
 import json
 import os
 import re
+import shutil
 import subprocess
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hil_testkit import listen, raw_client, run_hil, run_hil_async
@@ -224,16 +227,22 @@ def test_realtime_on_a_full_disk_says_so_on_health_and_exits_5(small_disk, tmp_p
     record = small_disk / "run.mcap"
     up = run_hil_async(
         "up", "positioning", "--clock", "realtime", "--duration", "20", "--record", str(record),
-        *listen(port), cwd=tmp_path,
+        "--set", "nodes.supervisor.report_recording=true", *listen(port), cwd=tmp_path,
     )  # fmt: skip
     health: list[dict] = []
+    status: list[dict] = []
     try:
         with raw_client(port) as session:
-            sub = session.declare_subscriber(
-                "hil/sirene/health/nodes", lambda s: health.append(json.loads(s.payload.to_bytes()))
-            )
+
+            def keep(into: list) -> Any:
+                return lambda sample: into.append(json.loads(sample.payload.to_bytes()))
+
+            subs = [
+                session.declare_subscriber("hil/sirene/health/nodes", keep(health)),
+                session.declare_subscriber("hil/sirene/mission/status", keep(status)),
+            ]
             stdout, stderr = up.communicate(timeout=120)
-            del sub
+            del subs
     finally:
         stop_up(up)
     assert up.returncode == EXIT_RECORDING, stdout + stderr[-2000:]
@@ -243,6 +252,9 @@ def test_realtime_on_a_full_disk_says_so_on_health_and_exits_5(small_disk, tmp_p
     recorder = [entry for h in health for entry in h["nodes"] if entry["name"] == "recorder"]
     assert recorder and recorder[-1]["state"] == "failed", "health/nodes names the recorder"
     assert any(h["event"] == "failed" and h["node"] == "recorder" for h in health)
+    noted = [m["reason"] for m in status if "; recording stopped at t = " in m["reason"]]
+    assert noted and "no space left on device" in noted[-1], "mission/status, as asked"
+    assert status[-1]["state"] != "failsafe", "the mission goes on"
     line = next(x for x in stdout.splitlines() if x.startswith("recording stopped"))
     kept = int(re.search(r"\(([\d,]+) messages", line).group(1).replace(",", ""))
     assert kept > 1000
@@ -267,3 +279,72 @@ def test_a_run_larger_than_the_free_space_is_warned_of_at_start(small_disk, tmp_
     warnings = [x for x in result.stderr.splitlines() if "needs about" in x]
     assert len(warnings) == 1, result.stderr[-2000:]
     assert re.search(r"needs about \d+\.\d MB for 30 s .* has 0\.\d MB free", warnings[0])
+
+
+@pytest.mark.parametrize("what", ["the file", "its folder"])
+def test_a_deleted_file_or_folder_is_a_failure_named_as_such(tmp_path, what):
+    folder = tmp_path / "runs"
+    log = McapLog(folder / "run.mcap", REGISTRY, "sirene", chunk_size=4096, flush_period=0.01)
+    data = REGISTRY.encode("demo.Signal", {"value": 0.5}, 1, 0)
+    log.write("nav/state", "demo.Signal", data, 1, 1, 0)
+    if what == "the file":
+        (folder / "run.mcap").unlink()
+    else:
+        shutil.rmtree(folder)
+    time.sleep(0.02)
+    with pytest.raises(FileNotFoundError):
+        log.write("nav/state", "demo.Signal", data, 2, 2, 1)
+    log.finish()
+    expected = "the file was deleted" if what == "the file" else "its folder was removed"
+    assert log.failure is not None and log.failure.reason == expected
+    assert not log.failure.closed
+
+
+def test_a_stalled_write_is_reported_as_degraded_while_it_lasts(tmp_path):
+    """The run file is a named pipe whose reader stops reading: a write that really blocks."""
+    from runtime import keys, transport
+    from runtime import recorder as recorder_mod
+    from runtime.config import find_stack, load
+
+    stack = load(find_stack("demo"), {"record.stall_s": 0.5, "record.flush_period": 0.05})
+    fifo = tmp_path / "run.mcap"
+    os.mkfifo(fifo)
+    held: list[int] = []
+
+    def open_and_shrink() -> None:  # a pipe of one page: full after the first few writes
+        fd = os.open(fifo, os.O_RDONLY)
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), 4096)
+        held.append(fd)
+
+    def drain() -> None:
+        while os.read(held[0], 1 << 16):
+            pass
+
+    threading.Thread(target=open_and_shrink, daemon=True).start()
+    news: list[dict] = []
+    endpoint = transport.free_local_endpoint()
+    info = {"mode": "realtime", "warp": 1.0, "epoch_ns": time.time_ns()}
+    with transport.router({"listen": [endpoint]}) as session:
+        sub = session.declare_subscriber(
+            keys.ack("demo", "recorder"), lambda s: news.append(json.loads(s.payload.to_bytes()))
+        )
+        rec = recorder_mod.Recorder(stack, fifo, session, info)
+        rec.start(info)
+        pub = transport.reliable_publisher(session, "hil/demo/signal/raw")
+        deadline = time.monotonic() + 20
+        seq = 0
+        while not any(n.get("recording", {}).get("state") == "degraded" for n in news):
+            assert time.monotonic() < deadline, f"no stall reported: {news}"
+            t_ns = info["epoch_ns"] + seq * 20_000_000
+            pub.put(REGISTRY.encode("demo.Signal", {"value": seq / 7}, t_ns, seq))
+            seq += 1
+            time.sleep(0.002)
+        threading.Thread(target=drain, daemon=True).start()  # the write goes through
+        deadline = time.monotonic() + 20
+        while not any(n.get("recording", {}).get("state") == "alive" for n in news):
+            assert time.monotonic() < deadline, f"the end of the stall not reported: {news}"
+            time.sleep(0.05)
+        rec.close({}, timeout=2.0)
+        del sub
+    stalled = next(n["recording"] for n in news if n.get("recording", {}).get("state"))
+    assert stalled["reason"] == "a write has stalled for more than 0.5 s"
