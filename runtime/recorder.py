@@ -45,7 +45,7 @@ from runtime import keys, transport
 from runtime.acl import RECORDER
 from runtime.codec import Registry, parse_attachment, peek_header
 from runtime.config import Stack
-from runtime.executors import realtime
+from runtime.executors import EXIT_RECORDING, realtime
 from runtime.mcap_log import SplitLog, open_log
 from runtime.process import query_info
 
@@ -366,7 +366,8 @@ class Recorder:
 
 
 def run_recorder(stack: Stack, path: Path, connect: list[str] | None = None) -> int:
-    """Entry point of ``hil record``: record until the orchestrator finishes the run."""
+    """Entry point of ``hil record``: record until the orchestrator finishes the run; exit 5
+    when the recording stopped short (a write failed)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     realtime.raise_transport(RECORDER, stack.config["clock"])  # its writer thread too
     with transport.client(stack.config["zenoh"], connect) as session:
@@ -393,4 +394,4 @@ def run_recorder(stack: Stack, path: Path, connect: list[str] | None = None) -> 
         signal.signal(signal.SIGTERM, on_term)
         recorder.done.wait()
         time.sleep(0.05)
-    return 0
+    return EXIT_RECORDING if recorder.log.failure is not None else 0
