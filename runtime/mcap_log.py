@@ -539,7 +539,8 @@ class McapLog(RunLog):
                     raised = error
             failure = self.failure
             assert failure is not None
-            record.update(messages=failure.kept, failure=failure.as_dict())
+            # as the file will say once this goes in (if it does not, nothing says otherwise)
+            record.update(messages=failure.kept, failure={**failure.as_dict(), "closed": True})
             if self._cut and not self._file.gone():
                 try:
                     self._close(record)

@@ -120,7 +120,8 @@ def test_a_full_disk_leaves_a_closed_indexed_file_of_what_was_written(small_disk
     assert run.hygiene["summary"] and run.hygiene["statistics"] and run.hygiene["message_indexes"]
     seqs = [m.sequence for m in read_messages(small_disk / "run.mcap")]
     assert seqs == list(range(failure.kept)), "a gap-free prefix of what was handed over"
-    assert json.loads(run.metadata["recording"]["failure"])["reason"] == failure.reason
+    said = json.loads(run.metadata["recording"]["failure"])
+    assert said["reason"] == failure.reason and said["closed"] and said["kept"] == failure.kept
     assert not (small_disk / ".run.mcap.reserve").exists()
 
 
@@ -261,7 +262,11 @@ def test_realtime_on_a_full_disk_says_so_on_health_and_exits_5(small_disk, tmp_p
     run = read_run(record)
     assert sum(len(t.log_time) for t in run.topics.values()) == kept
     check = run_hil("check", str(record), cwd=tmp_path)
-    assert re.search(r"TRUNCATED at t = \d+\.\d s: no space left on device", check.stdout)
+    assert re.search(
+        r"TRUNCATED at t = \d+\.\d s: no space left on device \(the recording stopped; the file "
+        r"is closed and indexed\)",
+        check.stdout,
+    ), check.stdout
 
 
 def test_a_run_larger_than_the_free_space_is_warned_of_at_start(small_disk, tmp_path, port):
