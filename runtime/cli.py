@@ -194,9 +194,11 @@ def recording_stopped(failure: dict, path: Path | None) -> str:
         state = f"cut short: `hil recover {path}` reads them all"
     else:
         state = "the file is gone"
+    until = failure.get("t_kept")
+    until_text = f", up to t = {until:.1f} s" if until is not None and failure["kept"] else ""
     return (
         f"recording stopped at t = {failure.get('t', 0):.1f} s: {failure['reason']} "
-        f"({failure['kept']:,} messages kept in {name}, {state})"
+        f"({failure['kept']:,} messages kept in {name}{until_text}, {state})"
     )
 
 

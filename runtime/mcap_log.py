@@ -250,6 +250,8 @@ class WriteFailure:
     """Messages handed over that are not in the file (the cut chunk's, and every later one)."""
     closed: bool = False
     """The file got its summary and indexes after the failure (else it ends in a clean cut)."""
+    kept_until: int = 0
+    """Log time of the last message the file kept [ns] (0: none, or not known)."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -484,6 +486,8 @@ class McapLog(RunLog):
         self._cut = disk.cut(disk.good)
         self._forget_chunk()
         self._release()
+        stats = getattr(self._writer, "_Writer__statistics", None)
+        self.failure.kept_until = int(getattr(stats, "message_end_time", 0))
 
     def _forget_chunk(self) -> None:
         """Drop the chunk being built from mcap's writer, and its messages from the statistics,

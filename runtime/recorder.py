@@ -359,7 +359,8 @@ class Recorder:
             self.summary["files"] = [str(p) for p in self.log.paths]
         if failure is not None:
             t = max(0, failure.log_time - self.epoch) / 1e9
-            self.summary["failure"] = {**failure.as_dict(), "t": t}
+            kept = max(0, failure.kept_until - self.epoch) / 1e9 if failure.kept_until else None
+            self.summary["failure"] = {**failure.as_dict(), "t": t, "t_kept": kept}
         if self._ack is not None:
             self._ack.put(json.dumps(self.summary))
         self.done.set()

@@ -208,7 +208,7 @@ def test_lockstep_on_a_full_disk_runs_the_same_stream_and_exits_5(small_disk, tm
     line = next(x for x in out.splitlines() if x.startswith("recording stopped at t = "))
     assert re.fullmatch(
         r"recording stopped at t = \d+\.\d s: no space left on device "
-        r"\([\d,]+ messages kept in run\.mcap, closed and indexed\)",
+        r"\([\d,]+ messages kept in run\.mcap, up to t = \d+\.\d s, closed and indexed\)",
         line,
     ), line
     assert "recording stopped at t = " in err, "said on stderr, not only on the full disk"
@@ -216,6 +216,9 @@ def test_lockstep_on_a_full_disk_runs_the_same_stream_and_exits_5(small_disk, tm
     run = read_run(small_disk / "run.mcap")
     assert run.truncated is None and run.hygiene["summary"]
     assert sum(len(t.log_time) for t in run.topics.values()) == kept
+    until = float(re.search(r"up to t = (\d+\.\d) s", line).group(1))
+    check = run_hil("check", str(small_disk / "run.mcap"), cwd=tmp_path)
+    assert f"TRUNCATED at t = {until:.1f} s: no space left on device" in check.stdout
     prefix = collections.defaultdict(list)
     for m in read_messages(good):
         prefix[m.topic].append(m)
