@@ -127,3 +127,25 @@ def test_hil_check_of_a_split_lockstep_run_equals_the_unsplit_run(tmp_path, port
     assert recovered.returncode == 0, recovered.stdout
     assert recovered.stdout.count(": complete; kept") == len(files)
     assert stream(tmp_path / "rec") == stream(tmp_path / "whole.mcap")
+
+
+def test_hil_sim_split_by_size_checks_as_the_unsplit_run(tmp_path):
+    common = ["--epoch-ns", str(EPOCH_NS), "--duration", "120", "--quiet"]
+    whole = run_hil("sim", "positioning", "--record", str(tmp_path / "whole.mcap"), *common,
+                    cwd=tmp_path)  # fmt: skip
+    assert whole.returncode == 0, whole.stderr[-2000:]
+    (tmp_path / "set").mkdir()
+    split = run_hil("sim", "positioning", "--record", str(tmp_path / "set" / "run.mcap"),
+                    "--split-size", "256KiB", *common, cwd=tmp_path)  # fmt: skip
+    assert split.returncode == 0, split.stderr[-2000:]
+    files = run_files(tmp_path / "set")
+    assert len(files) >= 4, [p.stat().st_size for p in files]
+    assert all(p.stat().st_size < 256 * 1024 + 300 * 1024 for p in files)
+
+    def figures(target: Path) -> dict:
+        out = json.loads(run_hil("check", str(target), "--json", cwd=tmp_path).stdout)
+        for key in ("chunk_indexes", "files"):
+            out["figures"]["run"].pop(key, None)
+        return out["figures"]
+
+    assert figures(tmp_path / "set") == figures(tmp_path / "whole.mcap")
