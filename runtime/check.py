@@ -14,6 +14,7 @@ Times are seconds and rates hertz in every figure; the file stores integer nanos
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import struct
@@ -30,6 +31,8 @@ from mcap.stream_reader import StreamReader
 
 from runtime.codec import Registry, Reject
 from runtime.config import ConfigError, find_spec, read_yaml, shipped_specs
+from runtime.errors import UnreadableRun
+from runtime.mcap_log import run_files
 from runtime.node import NS, resolve_type
 from runtime.schema import SchemaError
 
@@ -117,13 +120,35 @@ def _records(path: Path) -> Iterator[Any]:
 
 
 def read_run(path: Path, validate: bool = True) -> RunLog:
-    """Read every record of ``path`` in file order; a file cut short yields what it holds."""
+    """Read every record of ``path`` in file order (every file of a split run in turn, when
+    ``path`` is a folder or a glob); a file cut short yields what it holds."""
     run = RunLog(Path(path))
+    files = run_files(path)
+    hygiene = []
+    for one in files:
+        before = sum(len(t.log_time) for t in run.topics.values())
+        cut = _read_file(run, one, validate)
+        run.truncated = run.truncated or cut
+        count = sum(len(t.log_time) for t in run.topics.values()) - before
+        hygiene.append(_hygiene(one, count, cut))
+    run.hygiene = {
+        "summary": all(h["summary"] for h in hygiene),
+        "chunk_indexes": sum(h["chunk_indexes"] for h in hygiene),
+        "message_indexes": all(h["message_indexes"] for h in hygiene),
+        "statistics": all(h["statistics"] for h in hygiene),
+    }
+    if len(files) > 1:
+        run.hygiene["files"] = len(files)
+    return run
+
+
+def _read_file(run: RunLog, path: Path, validate: bool) -> str | None:
+    """The records of one file into ``run``; why reading stopped early, or None."""
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[TopicLog, str]] = {}
     validator = _Validator()
     try:
-        for record in _records(run.path):
+        for record in _records(path):
             if isinstance(record, Schema):
                 schemas[record.id] = record
                 validator.add(record)
@@ -145,29 +170,28 @@ def read_run(path: Path, validate: bool = True) -> RunLog:
             elif isinstance(record, Metadata):
                 run.metadata[record.name] = dict(record.metadata)
     except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as error:
-        run.truncated = f"{type(error).__name__}: {error}"[:160] or "truncated"
-    run.hygiene = _hygiene(run)
-    return run
+        return f"{type(error).__name__}: {error}"[:160] or "truncated"
+    return None
 
 
-def _hygiene(run: RunLog) -> dict[str, Any]:
-    """Summary, chunk and message indexes and statistics, read through the index."""
+def _hygiene(path: Path, count: int, cut: str | None) -> dict[str, Any]:
+    """Summary, chunk and message indexes and statistics of one file (``count`` messages read),
+    read through the index."""
     out: dict[str, Any] = {
         "summary": False,
         "chunk_indexes": 0,
         "message_indexes": False,
         "statistics": False,
     }
-    if run.truncated:
+    if cut:
         return out
     try:
-        with open(run.path, "rb") as stream:
+        with open(path, "rb") as stream:
             summary = make_reader(stream).get_summary()
     except (McapError, EOFError, ValueError, OSError, struct.error):
         return out
     if summary is None:
         return out
-    count = sum(len(t.log_time) for t in run.topics.values())
     out["summary"] = True
     out["chunk_indexes"] = len(summary.chunk_indexes)
     out["message_indexes"] = bool(summary.chunk_indexes) and all(
@@ -253,6 +277,9 @@ def run_figures(run: RunLog) -> dict[str, Any]:
     times = [v for t in logs for v in (min(t.log_time), max(t.log_time))]
     pubs = [v for t in logs for v in (min(t.publish_time), max(t.publish_time))]
     epoch = int(meta["epoch_ns"]) if meta.get("epoch_ns", "").isdigit() else None
+    failure = None
+    with contextlib.suppress(ValueError, TypeError):
+        failure = json.loads(run.metadata.get("recording", {}).get("failure", "null"))
     figures: dict[str, Any] = {
         "name": meta.get("name", ""),
         "clock_mode": meta.get("clock_mode", ""),
@@ -260,8 +287,10 @@ def run_figures(run: RunLog) -> dict[str, Any]:
         "epoch_ns": epoch,
         "messages": sum(len(t.log_time) for t in run.topics.values()),
         "topics": len(run.topics),
-        "truncated": run.truncated is not None,
+        "truncated": run.truncated is not None or failure is not None,
         "truncated_reason": run.truncated,
+        "truncated_at_s": None,
+        "recording_failure": failure,
         "complete": "recording" in run.metadata,
         "duration_s": None,
         "clock_skew_max_s": None,
@@ -270,6 +299,8 @@ def run_figures(run: RunLog) -> dict[str, Any]:
     }
     if times:
         figures["duration_s"] = (max(times) - (epoch if epoch is not None else min(times))) / NS
+        if figures["truncated"]:
+            figures["truncated_at_s"] = figures["duration_s"]
         skew = max(
             int(np.max(np.abs(np.asarray(t.log_time) - np.asarray(t.publish_time)))) for t in logs
         )
@@ -461,6 +492,19 @@ def _num(value: float | None, digits: int = 2) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+def truncation_line(run: Mapping[str, Any]) -> str:
+    """Where and why a run file stops short, in one line."""
+    at = run.get("truncated_at_s")
+    where = f" at t = {at:.1f} s" if at is not None else ""
+    failure = run.get("recording_failure")
+    if failure:
+        kept = "closed and indexed" if failure.get("closed") else "cut short"
+        why = f"{failure.get('reason', '?')} (the recording stopped; the file is {kept})"
+    else:
+        why = f"{run['truncated_reason']} (the file ends without its summary)"
+    return f"TRUNCATED{where}: {why}; figures are of what was read"
+
+
 def table(figures: Mapping[str, Any], verdicts: list[Verdict], path: Path) -> str:
     """The readable report: run line, topic table, plug-in figures, failing and passing bounds."""
     run = figures["run"]
@@ -469,7 +513,7 @@ def table(figures: Mapping[str, Any], verdicts: list[Verdict], path: Path) -> st
         f"{run['messages']} messages on {run['topics']} topics over {_num(run['duration_s'], 1)} s",
     ]
     if run["truncated"]:
-        lines.append(f"TRUNCATED: {run['truncated_reason']}; figures are of what was read")
+        lines.append(truncation_line(run))
     lines.append(
         f"file: summary {run['summary']}, chunk indexes {run['chunk_indexes']}, message indexes "
         f"{run['message_indexes']}, statistics {run['statistics']}, recording metadata "
@@ -563,7 +607,12 @@ def write_plots(path: Path, folder: Path) -> list[Path]:
 
 def run_cli(path: Path, spec: str | None, plots: str | None, as_json: bool) -> int:
     """``hil check``: print the table (or JSON), write plots if asked, return the exit code."""
-    if not Path(path).exists():
+    try:
+        files = run_files(path)
+    except UnreadableRun as error:
+        print(f"hil check: {error}")
+        return EXIT_FAIL
+    if not files[0].exists():
         print(f"hil check: {path}: no such file")
         return EXIT_FAIL
     result = check(Path(path), Path(spec) if spec else None)
