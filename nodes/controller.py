@@ -172,11 +172,7 @@ class Controller(Node):
         if not (math.isfinite(out.tau_u) and math.isfinite(out.tau_r)):
             return self._zero("failsafe")
         self.state = ctl.update(self.state, out.Q, 1.0 / self.rate, gains)
-        thruster = self.thruster
-        F_l, F_r = thr.allocate(out.tau_u, out.tau_r, thruster)
-        F_l = thr.saturate(F_l, thruster)[0]
-        F_r = thr.saturate(F_r, thruster)[0]
-        tau_u, tau_r = thr.forces_to_tau(F_l, F_r, thruster)
+        F_l, F_r, tau_u, tau_r = thr.deliverable(out.tau_u, out.tau_r, self.thruster)
         return {
             "thrusters/cmd": {
                 "tau_u": tau_u,

@@ -59,6 +59,19 @@ def forces_to_tau(F_l: float, F_r: float, params: ThrusterParams) -> tuple[float
     return F_l + F_r, params.yaw_sign * params.arm * (F_r - F_l)
 
 
+def deliverable(
+    tau_u: float, tau_r: float, params: ThrusterParams
+) -> tuple[float, float, float, float]:
+    """Remark 1 for a commanded (tau_u, tau_r): allocate, clip each thrust to its limit, and
+    the (tau_u, tau_r) of the clipped pair: (F_l, F_r [N], tau_u [N], tau_r [N m]). Every
+    source of ``thrusters/cmd`` (the controller, the ROS 2 bridge) commands through this, so
+    no command asks for more than the pair can deliver."""
+    F_l, F_r = allocate(tau_u, tau_r, params)
+    F_l = saturate(F_l, params)[0]
+    F_r = saturate(F_r, params)[0]
+    return F_l, F_r, *forces_to_tau(F_l, F_r, params)
+
+
 def saturate(thrust: float, params: ThrusterParams) -> tuple[float, bool]:
     """Clip one thrust setpoint [N] to +-thrust_max; return it and whether it was clipped."""
     limit = params.thrust_max
