@@ -108,8 +108,11 @@ class WaypointController(Node):
         odom, target = self.odom, self.target
         now = self.get_clock().now().nanoseconds
         active = self.state in ACTIVE and now - self.state_ns <= 2.0 * 1e9
-        if odom is None or target is None or not active or not (
-            self.fresh(odom.header.stamp) and self.fresh(target.header.stamp)
+        if (
+            odom is None
+            or target is None
+            or not active
+            or not (self.fresh(odom.header.stamp) and self.fresh(target.header.stamp))
         ):
             self.counts["zero"] += 1
         else:

@@ -52,7 +52,11 @@ def check_clock(stack: Mapping[str, Any]) -> None:
 
 class Ros2Bridge(Node):
     """Maps the stack's topics to standard ROS 2 messages and ROS 2 commands to
-    ``thrusters/cmd`` (through the controller's allocation and saturation)."""
+    ``thrusters/cmd`` (through the controller's allocation and saturation).
+
+    ``thrusters/cmd`` has no nominal rate: it comes once per command from ROS 2, at the ROS 2
+    controller's rate. ``ros2/status`` comes at ``status_rate`` on the run's grid.
+    """
 
     PARAMS = {
         "type": "object",
@@ -165,15 +169,15 @@ class Ros2Bridge(Node):
                 out["thrusters/cmd"] = command.payload()
                 self.counts["forwarded"] += 1
                 self.last_forward_ns = t_ns
-        changed = self._judge(t_ns, ros)
-        if changed or t_ns >= self.next_status_ns:
-            self.next_status_ns = t_ns + round(NS / self.params["status_rate"])
+        self._judge(t_ns, ros)
+        if t_ns >= self.next_status_ns:  # on the grid, and not lost to a skipped step
+            every = round(NS / self.params["status_rate"])
+            self.next_status_ns = (t_ns // every + 1) * every
             out["ros2/status"] = self._status(t_ns, ros)
         return out
 
-    def _judge(self, t_ns: int, ros: _RosSide) -> bool:
-        """Update the state (waiting, commanding, silent) and its reason; True on a change."""
-        before = self.state
+    def _judge(self, t_ns: int, ros: _RosSide) -> None:
+        """Update the state (waiting, commanding, silent) and its reason."""
         if self.last_forward_ns is None:
             self.state, self.reason = "waiting", "no command from ROS 2 yet"
         elif t_ns - self.last_forward_ns <= self.stale_ns:
@@ -186,7 +190,6 @@ class Ros2Bridge(Node):
                 f"on {', '.join(r.ros_topic for r in self.routes['in'].values())}): thrusters/cmd "
                 f"is not repeated, the thrusters' watchdog holds zero thrust"
             )
-        return self.state != before
 
     def _status(self, t_ns: int, ros: _RosSide) -> dict:
         with self.lock:
@@ -219,8 +222,8 @@ class _RosSide:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         def qos(route: mapping.Route) -> QoSProfile:
-            reliability = ReliabilityPolicy.RELIABLE if route.reliable else (
-                ReliabilityPolicy.BEST_EFFORT
+            reliability = (
+                ReliabilityPolicy.RELIABLE if route.reliable else (ReliabilityPolicy.BEST_EFFORT)
             )
             return QoSProfile(depth=route.depth, reliability=reliability)
 
@@ -240,9 +243,7 @@ class _RosSide:
         }
         clock = bridge.routes["clock"].get("clock")
         self.clock_pub = (
-            self.node.create_publisher(self.m.Clock, clock.ros_topic, qos(clock))
-            if clock
-            else None
+            self.node.create_publisher(self.m.Clock, clock.ros_topic, qos(clock)) if clock else None
         )
         self.subscriptions = [
             self.node.create_subscription(
