@@ -14,6 +14,10 @@ nodes:
     type: ros2
     rate: 50
     stale: 0.12
-  # a command stays fresh three ROS 2 controller periods (25 Hz), whatever the bridge's rate
+  # a command stays fresh three ROS 2 controller periods (25 Hz), whatever the bridge's rate:
+  # thrust is zero 0.12 s after the last command from ROS 2
   thrusters: {watchdog: 0.12}
-  supervisor: {stale_periods: 20}
+  # the mission's failsafe after 1 s without a command (50 periods of the bridge): a command
+  # crosses DDS twice and two more processes, and a stall of a loaded host of a few tenths of
+  # a second should cost the mission no failsafe; the watchdog above still zeroes thrust
+  supervisor: {stale_periods: 50}

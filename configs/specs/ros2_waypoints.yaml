@@ -6,5 +6,7 @@ extends: waypoints.yaml
 topics:
   # forwarded once per command from ROS 2, at the ROS 2 controller's rate, not the bridge's
   thrusters/cmd: {rate_ratio: null, longest_gap_periods: null}
+  # published at status_rate and on every change of the watchdog, which the discovery trips
+  bridge/status: {rate_ratio: null}
 supervisor:
   watchdog_time_s: {max: 10.0}

@@ -180,3 +180,15 @@ def test_hil_sim_and_lockstep_refuse_the_shipped_stack_with_one_line(tmp_path, c
 def test_warp_is_accepted():
     s = from_dict({**stack(), "clock": {"mode": "warp=8"}})
     assert "ros2" in s.nodes
+
+
+def test_the_acl_lets_the_bridges_identity_put_only_the_topics_it_owns():
+    from runtime import acl
+
+    policy = acl.policy(load(find_stack("ros2_waypoints")))
+    bridge = acl.allowed_puts(policy, "controller")  # the process that hosts the bridge
+    for topic in ("thrusters/cmd", "ros2/status", "stats/controller"):
+        assert acl.may_put(bridge, f"hil/sirene/{topic}"), topic
+    for topic in ("nav/state", "mission/status", "control/debug", "thrusters/state"):
+        assert not acl.may_put(bridge, f"hil/sirene/{topic}"), topic
+    assert not acl.may_put(bridge, "hil/sirene/@clock/ack/plant")

@@ -1,0 +1,183 @@
+"""A ROS 2 controller in the loop, on real rclpy over Fast DDS: ``hil up`` of a stack from
+``configs/ros2_waypoints.yaml`` under ``--clock warp=2``, with the ros2 bridge in the
+controller's place and ``examples/ros2_controller/controller.py`` (use_sim_time on the
+bridge's /clock) as a process of its own, the whole run inside a loopback-only network
+namespace (tests/nodes/ros2_scenario.py under ``unshare -n``).
+
+The mission (the first two way-points, with the current) completes and ``hil check`` passes
+with the stack's spec; the controller killed mid-run gives zero thrust within the thrusters'
+watchdog and a mission/status that says why; a flood of garbage commands is dropped and
+counted by the bridge and the vehicle does not feel it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hil_testkit import read_mcap, run_hil
+
+from runtime.config import shipped_specs
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.timing,
+    pytest.mark.skipif(shutil.which("unshare") is None, reason="no unshare (util-linux)"),
+    pytest.mark.skipif(os.geteuid() != 0, reason="unshare -n needs root"),
+]
+
+SCENARIO = Path(__file__).resolve().with_name("ros2_scenario.py")
+WARP = 2
+WATCHDOG_S = 0.12  # configs/ros2_waypoints.yaml: nodes.thrusters.watchdog
+THRUSTERS_PERIOD_S = 0.02
+
+SPEC = """\
+# The ros2_waypoints spec with room for the shared 2-core host, which now and then stalls a
+# whole real-time stack at warp {warp} for a few ticks (gaps and latency of every topic at once);
+# the mission's bounds stay as shipped.
+extends: {spec}
+topics:
+  "*": {{rate_ratio: {{min: 0.9, max: 1.1}}, longest_gap_periods: {{max: 40.0}},
+         latency_p99_s: {{max: 1.0}}}}
+  # stamped on the orchestrator's side of a warped clock: seconds, whatever the controller
+  health/nodes: {{latency_p99_s: null}}
+"""
+
+
+def stack(folder: Path, duration: float, timeout: float) -> Path:
+    path = folder / "ros2.yaml"
+    path.write_text(
+        f"extends: ros2_waypoints\n"
+        f"name: ros2_first_points\n"
+        f"clock: {{duration: {duration}}}\n"
+        f"check: {{spec: spec.yaml}}\n"
+        f"nodes:\n"
+        f"  supervisor: {{waypoints: [[15, 0], [30, 0]], epsilon: [5], hold: 10, "
+        f"timeout: {timeout}}}\n"
+    )
+    spec = shipped_specs() / "ros2_waypoints.yaml"
+    (folder / "spec.yaml").write_text(SPEC.format(warp=WARP, spec=spec))
+    return path
+
+
+def run(folder: Path, *extra: str, duration: float = 150, timeout: float = 140) -> dict:
+    """One run in its own network namespace; the scenario's JSON result, with the record."""
+    out, record = folder / "result.json", folder / "run.mcap"
+    argv = [sys.executable, str(SCENARIO), str(stack(folder, duration, timeout)), "--out",
+            str(out), "--record", str(record), "--warp", str(WARP), *extra]  # fmt: skip
+    script = "ip link set lo up && exec " + " ".join(f"'{a}'" for a in argv)
+    done = subprocess.run(
+        ["unshare", "-n", "sh", "-c", script], cwd=folder, capture_output=True, text=True,
+        timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    result = json.loads(out.read_text())
+    result["record"] = record
+    return result
+
+
+def check(folder: Path, record: Path) -> dict:
+    done = run_hil("check", str(record), "--json", cwd=folder)
+    verdict = json.loads(done.stdout)
+    verdict["code"] = done.returncode
+    return verdict
+
+
+def stamp(message: dict) -> float:
+    return message["stamp"]["sec"] + message["stamp"]["nsec"] * 1e-9
+
+
+def test_a_ros2_controller_completes_the_first_way_points_under_warp(tmp_path):
+    result = run(tmp_path)
+    assert result["up_code"] == 0, result["up"]
+    assert "ros2_first_points: complete" in result["up"], result["up"]
+    counts = json.loads(result["controller"])
+    assert counts["commands"] > 500, counts
+    verdict = check(tmp_path, result["record"])
+    assert verdict["code"] == 0, verdict["failures"]
+    assert verdict["spec"] == str(tmp_path / "spec.yaml")
+    figures = verdict["figures"]
+    assert figures["supervisor"]["mission_state"] == "complete"
+    assert figures["supervisor"]["balls_in_order"] is True
+    rec = read_mcap(result["record"])
+    status = list(rec.decoded("ros2/status"))
+    final = status[-1]
+    assert final["forwarded"] > 500, final
+    # nothing malformed came; "stale" counts the commands that a stall of the host delayed
+    # past nodes.controller.stale, which are not forwarded
+    assert final["dropped"] == final["dropped_stale"] < 0.02 * final["received"], final
+    print(
+        f"warp {WARP}: final distance {figures['supervisor']['final_distance']:.2f} m, "
+        f"forwarded {final['forwarded']}, superseded {final['superseded']}, "
+        f"stale {final['dropped_stale']}, "
+        f"thrusters/cmd latency p99 {figures['topics']['thrusters/cmd']['latency_p99_s']} s"
+    )
+
+
+def test_a_killed_ros2_controller_zeroes_thrust_within_the_watchdog_and_says_why(tmp_path):
+    result = run(tmp_path, "--kill-at", "20", duration=32, timeout=140)
+    assert result["killed_at_ns"] is not None, result
+    rec = read_mcap(result["record"])
+    last_cmd = max(stamp(m) for m in rec.decoded("thrusters/cmd"))
+    killed = result["killed_at_ns"] * 1e-9
+    assert last_cmd < killed + 0.5, (last_cmd, killed)  # nothing forwarded after the kill
+    bound = last_cmd + WATCHDOG_S + 2 * THRUSTERS_PERIOD_S
+    after = [m for m in rec.decoded("thrusters/state") if stamp(m) > bound]
+    assert after and all(m["watchdog"] for m in after), "thrust not zeroed by the watchdog"
+    tripped = next(m for m in rec.decoded("bridge/status") if stamp(m) > last_cmd and m["watchdog"])
+    assert stamp(tripped) <= bound and tripped["command"] == [0.0, 0.0], tripped
+    late = [m for m in rec.decoded("mission/status") if stamp(m) > last_cmd + 1.0]
+    assert late and late[-1]["state"] == "failsafe", late[-1:]
+    assert "controller: thrusters/cmd is stale" in late[-1]["reason"], late[-1]
+    silent = [m for m in rec.decoded("ros2/status") if stamp(m) > last_cmd + 1.0]
+    assert silent[-1]["state"] == "silent", silent[-1]
+    assert "no command from ROS 2" in silent[-1]["reason"]
+    print(
+        f"last command {last_cmd - killed:+.3f} s from the kill; watchdog at "
+        f"{stamp(tripped) - last_cmd:.3f} s; mission/status: {late[-1]['reason']!r}"
+    )
+
+
+def test_a_flood_of_garbage_commands_is_dropped_counted_and_not_felt(tmp_path):
+    result = run(tmp_path, "--garbage-from", "5")
+    sent = result["garbage"]
+    assert sum(sent.values()) > 1000 and len(sent) == 5, sent
+    assert result["up_code"] == 0, result["up"]
+    rec = read_mcap(result["record"])
+    status = list(rec.decoded("ros2/status"))
+    final = status[-1]
+    # once the flow is established (discovery matches the two ends at different moments, so
+    # the first few may be lost on the way), every one sent is counted: from the first status
+    # that counted one to a second (of run time) before the last status (the last second may
+    # still have been on its way); none is counted twice
+    first = next(m for m in status if m["dropped"] > 0)
+
+    def sent_by(t: float) -> dict[str, int]:
+        return ([n for t_ns, n in result["garbage_series"] if t_ns * 1e-9 <= t] or [{}])[-1]
+
+    start, end = sent_by(stamp(first)), sent_by(stamp(final) - 1.0)
+
+    def between(*kinds: str) -> int:
+        return sum(end.get(k, 0) - start.get(k, 0) for k in kinds)
+
+    assert between("nan") > 200, (start, end)
+    for field, kinds in (("nonfinite", ("nan", "inf")), ("range", ("range", "thrust_range")),
+                         ("length", ("length",))):  # fmt: skip
+        counted = final[f"dropped_{field}"] - first[f"dropped_{field}"]
+        assert counted >= between(*kinds), (field, first, final, start, end)
+    bad = final["dropped_nonfinite"] + final["dropped_range"] + final["dropped_length"]
+    assert bad <= sum(sent.values()), final
+    cmds = list(rec.decoded("thrusters/cmd"))
+    assert max(abs(f) for m in cmds for f in m["thrust"]) <= 1500.0
+    assert all(abs(m["tau_u"]) < 1e6 for m in cmds)  # 1e9 N never reached the thrusters
+    # the mission completes, and never for want of a command: no failsafe names the controller
+    # (one that a stall of the shared host causes elsewhere, nav/state stale, is not the flood's)
+    assert "ros2_first_points: complete" in result["up"], result["up"]
+    failsafe = [m["reason"] for m in rec.decoded("mission/status") if m["state"] == "failsafe"]
+    assert not [r for r in failsafe if "controller" in r or "thrusters/cmd" in r], failsafe
+    print(f"garbage sent {sent}, dropped {final['dropped']}, forwarded {final['forwarded']}")
