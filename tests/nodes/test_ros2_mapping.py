@@ -192,3 +192,19 @@ def test_the_acl_lets_the_bridges_identity_put_only_the_topics_it_owns():
     for topic in ("nav/state", "mission/status", "control/debug", "thrusters/state"):
         assert not acl.may_put(bridge, f"hil/sirene/{topic}"), topic
     assert not acl.may_put(bridge, "hil/sirene/@clock/ack/plant")
+
+
+def test_the_example_controller_imports_rclpy_standard_messages_and_the_standard_library():
+    import ast
+    import sys
+    from pathlib import Path
+
+    source = Path(__file__).resolve().parents[2] / "examples" / "ros2_controller" / "controller.py"
+    tree = ast.parse(source.read_text())
+    roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+             for a in n.names}  # fmt: skip
+    roots |= {n.module.split(".")[0] for n in ast.walk(tree)
+              if isinstance(n, ast.ImportFrom) and n.module}  # fmt: skip
+    ros = {"rclpy", "nav_msgs", "geometry_msgs", "diagnostic_msgs", "rosgraph_msgs"}
+    others = roots - ros - set(sys.stdlib_module_names) - {"__future__"}
+    assert not others, others
