@@ -640,7 +640,9 @@ def _resolve_graph(stack: Stack) -> None:
         try:
             node = stack.build(name)
         except (ValueError, KeyError, TypeError) as error:
-            raise ConfigError(f"nodes.{name}: {error}") from None
+            text = str(error)  # a node that names the full key path keeps it as it is
+            where = "" if text.startswith(f"nodes.{name}.") else f"nodes.{name}: "
+            raise ConfigError(f"{where}{text}") from None
         if not node.rate:
             raise ConfigError(f"nodes.{name}.rate: the node declares no rate")
         stack.nodes[name] = node

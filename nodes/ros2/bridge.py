@@ -91,9 +91,9 @@ class Ros2Bridge(Node):
         check_clock(spec.stack)
         self.declare_rate(p["rate"])
         where = f"nodes.{spec.name}"
-        mapping.resolve_name(p["node_name"], "x", f"{where}.node_name")
         if "/" in p["node_name"]:
-            raise ValueError(f"node_name: {p['node_name']!r} is a ROS 2 node name, without /")
+            raise ValueError(f"{where}.node_name: {p['node_name']!r}: a ROS 2 node name has no /")
+        mapping.resolve_name(p["node_name"], "x", f"{where}.node_name")
         self.routes = mapping.routes(p, spec.vehicle, where)
         for topic in self.routes["out"]:
             self.declare_input(topic, mapping.STACK_TYPES[topic])

@@ -139,6 +139,7 @@ def stack(**bridge: object) -> dict:
          "nodes.ros2.out.nav/state.qos.reliability"),
         ({"out": {"nav/stat": {}}}, "nodes.ros2.out.nav/stat"),
         ({"in": {"thrusters/cmd": {"frame": "x"}}}, "nodes.ros2.in.thrusters/cmd.frame"),
+        ({"node_name": "a/b"}, "nodes.ros2.node_name: 'a/b': a ROS 2 node name has no /"),
         ({"out": {"truth/state": {"child_frame": "9x"}}},
          "nodes.ros2.out.truth/state.child_frame: '9x' is not a frame name"),
     ],
@@ -146,7 +147,7 @@ def stack(**bridge: object) -> dict:
 def test_the_mapping_is_checked_at_load_with_key_paths(section, message):
     with pytest.raises(ConfigError) as error:
         from_dict(stack(**section))
-    assert message in str(error.value)
+    assert str(error.value).startswith(message), error.value
 
 
 def test_the_defaults_and_an_absolute_override():
