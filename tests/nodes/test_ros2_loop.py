@@ -157,10 +157,13 @@ def test_a_flood_of_garbage_commands_is_dropped_counted_and_not_felt(tmp_path):
     # still have been on its way); none is counted twice
     first = next(m for m in status if m["dropped"] > 0)
 
-    def sent_by(t: float) -> dict[str, int]:
-        return ([n for t_ns, n in result["garbage_series"] if t_ns * 1e-9 <= t] or [{}])[-1]
+    def sent_by(t_ns: int) -> dict[str, int]:
+        return ([n for sent_ns, n in result["garbage_series"] if sent_ns <= t_ns] or [{}])[-1]
 
-    start, end = sent_by(stamp(first)), sent_by(stamp(final) - 1.0)
+    def ns(message: dict) -> int:
+        return message["stamp"]["sec"] * 1_000_000_000 + message["stamp"]["nsec"]
+
+    start, end = sent_by(ns(first)), sent_by(ns(final) - 1_000_000_000)
 
     def between(*kinds: str) -> int:
         return sum(end.get(k, 0) - start.get(k, 0) for k in kinds)
