@@ -46,6 +46,11 @@ topics:
          latency_p99_s: {{max: 1.0}}}}
   # stamped on the orchestrator's side of a warped clock: seconds, whatever the controller
   health/nodes: {{latency_p99_s: null}}
+# at warp {warp} the DDS round trip counts {warp} times in run time (p99 about 0.11 s against the
+# thrusters' 0.12 s watchdog), so a stall of the host trips a failsafe now and then (once in a
+# CI run of 2026-12-20); the mission's bounds (every ball in order, the final distance) stay
+supervisor:
+  failsafe_events: {{max: 3}}
 """
 
 

@@ -314,19 +314,28 @@ def compared(trace: dict) -> list[dict]:
 
 
 # --- real ArduSub SITL, in a loopback-only network namespace ---
-@contextmanager
-def sitl(binary: str, defaults: str, scenario: Scenario, port: int) -> Iterator[Path]:
-    """ArduSub SITL booted with ``defaults`` plus the scenario's parameters (and
-    SIM_RC_FAIL 1 without a receiver), SERIAL0 sending to udp 127.0.0.1:``port``."""
-    folder = Path(tempfile.mkdtemp(prefix=f"sitl-{scenario.name}-"))
+def boot(
+    binary: str, defaults: str, params: dict, receiver: bool, folder: Path, ports: list[int]
+) -> subprocess.Popen:
+    """ArduSub SITL in ``folder``, booted with ``defaults`` plus ``params`` (and SIM_RC_FAIL 1
+    without a receiver), SERIALn sending to udp 127.0.0.1:``ports[n]``; its output in
+    sitl.log. Only inside a loopback-only network namespace: it binds 0.0.0.0."""
     parm = folder / "scenario.parm"
-    params = {**scenario.params, "SIM_RC_FAIL": 0 if scenario.receiver else 1}
+    params = {**params, "SIM_RC_FAIL": 0 if receiver else 1}
     parm.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
     argv = [binary, "-w", "--model", "vectored", "--speedup", "1", "-I0"]
     argv += ["--home", "-35.363261,149.165230,0,0", "--defaults", f"{defaults},{parm}"]
-    argv += ["--serial0", f"udpclient:127.0.0.1:{port}"]
-    log = (folder / "sitl.log").open("w")
-    proc = subprocess.Popen(argv, cwd=folder, stdout=log, stderr=subprocess.STDOUT)
+    for n, port in enumerate(ports):
+        argv += [f"--serial{n}", f"udpclient:127.0.0.1:{port}"]
+    with (folder / "sitl.log").open("w") as log:
+        return subprocess.Popen(argv, cwd=folder, stdout=log, stderr=subprocess.STDOUT)
+
+
+@contextmanager
+def sitl(binary: str, defaults: str, scenario: Scenario, port: int) -> Iterator[Path]:
+    """ArduSub SITL for ``scenario`` while the block runs, SERIAL0 to ``port``."""
+    folder = Path(tempfile.mkdtemp(prefix=f"sitl-{scenario.name}-"))
+    proc = boot(binary, defaults, scenario.params, scenario.receiver, folder, [port])
     try:
         yield folder
     finally:
@@ -335,7 +344,6 @@ def sitl(binary: str, defaults: str, scenario: Scenario, port: int) -> Iterator[
             proc.wait(timeout=5)
         except subprocess.TimeoutExpired:
             proc.kill()
-        log.close()
 
 
 def in_private_network() -> bool:

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).parents[2]))
 os.environ.setdefault("MAVLINK20", "1")
 
 from bridge_kit import COMMANDER, bridge_up, hil_arm
-from firmware_trace import MANUAL, PASSTHROUGH, in_private_network
+from firmware_trace import MANUAL, PASSTHROUGH, boot, in_private_network
 from hil_testkit import node_pid
 from pymavlink import mavutil
 
@@ -107,18 +107,6 @@ class Watcher(threading.Thread):
         return self.servo[-1][1] if self.servo else ()
 
 
-def boot(binary: str, defaults: str, row: Row, folder: Path) -> subprocess.Popen:
-    parm = folder / "row.parm"
-    params = {**row.params, "SIM_RC_FAIL": 0 if row.receiver else 1}
-    parm.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
-    argv = [binary, "-w", "--model", "vectored", "--speedup", "1", "-I0"]
-    argv += ["--home", "-35.363261,149.165230,0,0", "--defaults", f"{defaults},{parm}"]
-    argv += ["--serial0", f"udpclient:127.0.0.1:{BRIDGE_PORT}"]
-    argv += ["--serial1", f"udpclient:127.0.0.1:{WATCH_PORT}"]
-    log = (folder / "sitl.log").open("w")
-    return subprocess.Popen(argv, cwd=folder, stdout=log, stderr=subprocess.STDOUT)
-
-
 def drain(up: subprocess.Popen, log: Path) -> None:
     """Keep ``hil up``'s output flowing (a full pipe would stall it) into ``log``."""
     with log.open("w") as out:
@@ -142,7 +130,7 @@ def arm(path: Path) -> tuple[bool, str]:
 
 def run_row(name: str, row: Row, binary: str, defaults: str) -> dict:
     folder = Path(tempfile.mkdtemp(prefix=f"sitl-{name}-"))
-    sitl = boot(binary, defaults, row, folder)
+    sitl = boot(binary, defaults, row.params, row.receiver, folder, [BRIDGE_PORT, WATCH_PORT])
     watcher = Watcher()
     watcher.start()
     mavlink = {"connection": f"udpin:127.0.0.1:{BRIDGE_PORT}", "output": row.output}
