@@ -18,7 +18,7 @@ import contextlib
 import json
 import math
 import struct
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,13 +26,12 @@ from typing import Any
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Metadata, Schema
 
 from runtime.codec import Registry, Reject
 from runtime.config import ConfigError, find_spec, read_yaml, shipped_specs
 from runtime.errors import UnreadableRun
-from runtime.mcap_log import run_files
+from runtime.mcap_log import Scanned, run_files, scan
 from runtime.node import NS, resolve_type
 from runtime.schema import SchemaError
 
@@ -95,6 +94,7 @@ class _Validator:
         self.registry = Registry()
         self.registry.types.clear()
         self.broken: dict[str, str] = {}
+        self.checks: dict[str, Callable[[bytes], Reject | None]] = {}
 
     def add(self, schema: Schema) -> None:
         if schema.encoding != "jsonschema":
@@ -110,13 +110,10 @@ class _Validator:
             return Reject("no-schema", "channel has no schema")
         if type_name in self.broken:
             return Reject("bad-schema", self.broken[type_name])
-        result = self.registry.decode(type_name, data)
-        return result if isinstance(result, Reject) else None
-
-
-def _records(path: Path) -> Iterator[Any]:
-    with open(path, "rb") as stream:
-        yield from StreamReader(stream, skip_magic=False).records
+        check = self.checks.get(type_name)
+        if check is None:
+            check = self.checks[type_name] = self.registry.validator(type_name)
+        return check(data)
 
 
 def read_run(path: Path, validate: bool = True) -> RunLog:
@@ -143,30 +140,32 @@ def read_run(path: Path, validate: bool = True) -> RunLog:
 
 
 def _read_file(run: RunLog, path: Path, validate: bool) -> str | None:
-    """The records of one file into ``run``; why reading stopped early, or None."""
-    schemas: dict[int, Schema] = {}
+    """The records of one file into ``run`` (``scan``: what mcap's stream reader gives, faster);
+    why reading stopped early, or None."""
     channels: dict[int, tuple[TopicLog, str]] = {}
+    type_of: dict[int, str] = {}
+    """Schema id -> its name, the message type."""
     validator = _Validator()
     try:
-        for record in _records(path):
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-                validator.add(record)
-            elif isinstance(record, Channel):
-                schema = schemas.get(record.schema_id)
-                type_name = schema.name if schema is not None else ""
-                log = run.topics.setdefault(record.topic, TopicLog(record.topic, type_name))
-                channels[record.id] = (log, type_name)
-            elif isinstance(record, Message):
-                log, type_name = channels[record.channel_id]
-                log.log_time.append(record.log_time)
-                log.publish_time.append(record.publish_time)
-                log.sequence.append(record.sequence)
+        for record in scan(path):
+            if record.__class__ is Scanned:
+                channel_id, sequence, log_time, publish_time, data = record
+                log, type_name = channels[channel_id]
+                log.log_time.append(log_time)
+                log.publish_time.append(publish_time)
+                log.sequence.append(sequence)
                 if validate:
-                    reject = validator.check(type_name, record.data)
+                    reject = validator.check(type_name, data)
                     if reject is not None:
                         log.failures[reject.reason] = log.failures.get(reject.reason, 0) + 1
                         log.first_failure = log.first_failure or reject.detail[:120]
+            elif isinstance(record, Channel):
+                type_name = type_of.get(record.schema_id, "")
+                log = run.topics.setdefault(record.topic, TopicLog(record.topic, type_name))
+                channels[record.id] = (log, type_name)
+            elif isinstance(record, Schema):
+                type_of[record.id] = record.name
+                validator.add(record)
             elif isinstance(record, Metadata):
                 run.metadata[record.name] = dict(record.metadata)
     except (McapError, EOFError, ValueError, KeyError, OSError, struct.error) as error:

@@ -139,8 +139,9 @@ def record_path(stack: Stack, args: argparse.Namespace) -> Path | None:
     return Path(stack.config["record"]["dir"]) / f"{stack.name}-{stamp}.mcap"
 
 
-def report(result: RunResult, stack: Stack, path: Path | None) -> None:
-    """Print how the run ended, and what each node type has to say about the recording."""
+def report(result: RunResult, stack: Stack, path: Path | None, summaries: bool = True) -> None:
+    """Print how the run ended, and (``summaries``) what each node type has to say about the
+    recording."""
     print(f"{stack.name}: {result.reason} (t = {result.t_end:.2f} s, exit {result.code})")
     recorder = result.details.get("recorder")
     failure = (recorder or {}).get("failure")
@@ -152,13 +153,15 @@ def report(result: RunResult, stack: Stack, path: Path | None) -> None:
     if path is not None and files:
         if not failure:
             print(f"recorded {recorder.get('messages')} messages to {len(files)} files: {path}")
-        _summaries(stack, path)
+        if summaries:
+            _summaries(stack, path)
     elif path is not None and path.exists():
         gaps = recorder.get("seq_gaps", {}) if recorder else {}
         count = recorder.get("messages") if recorder else result.messages
         if not failure:
             print(f"recorded {count} messages to {path}" + (f"; seq gaps {gaps}" if gaps else ""))
-        _summaries(stack, path)
+        if summaries:
+            _summaries(stack, path)
     for name, tail in result.details.get("logs", {}).items():
         print(f"--- last lines of {name}'s log ---\n{tail}", file=sys.stderr)
 
@@ -192,11 +195,20 @@ def recording_stopped(failure: dict, path: Path | None) -> str:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    return simulate(args).code
+
+
+def simulate(args: argparse.Namespace, summaries: bool = True) -> RunResult:
+    """``hil sim``: load, run in this process, record, report (with what each node type says
+    of the recording when ``summaries``). ``details["timing"]`` says where the wall time went:
+    loading the stack and opening the recorder, the executor's own phases, and the recorder's
+    share of them [s]."""
     from runtime.codec import Registry
     from runtime.executors import inprocess
     from runtime.mcap_log import RunLog, SplitLog, WriterProcess, open_log
     from runtime.recorder import run_metadata
 
+    begin = time.perf_counter()
     args.clock = "inprocess"
     stack = load_stack(args)
     duration = args.duration or stack.config["clock"].get("duration")
@@ -228,11 +240,18 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     # a terminal's line every 10 s of run time; a log's at each tenth of the run
     every = inprocess.PROGRESS_EVERY_S if line.tty else duration / line.pace.steps
+    loaded = time.perf_counter()
     try:
         result = inprocess.run(stack, duration, recorder, epoch, progress, every)
     finally:
         if recorder is not None:
             recorder.finish()
+    timing = {"load_s": loaded - begin, **result.details.get("timing", {})}
+    timing["finish_s"] = (
+        time.perf_counter() - loaded - sum(result.details.get("timing", {}).values())
+    )
+    timing["recorder_s"] = getattr(recorder, "busy_s", None)
+    result.details["timing"] = timing
     if not args.quiet:
         line.close(result.t_end, f"t = {result.t_end:8.1f} / {duration:g} s")
     if isinstance(recorder, SplitLog):
@@ -240,8 +259,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             "files": [str(p) for p in recorder.paths],
             "messages": recorder.count,
         }
-    report(result, stack, path)
-    return result.code
+    report(result, stack, path, summaries)
+    return result
 
 
 def foxglove_hook(stack: Stack, port: int):

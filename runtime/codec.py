@@ -159,6 +159,7 @@ class Registry:
         self.types: dict[str, MessageType] = {}
         self._decoders: dict[str, Callable[[bytes], dict | Reject]] = {}
         self._checkers: dict[str, Callable[[dict, int, int], dict | None]] = {}
+        self._validators: dict[str, Callable[[bytes], Reject | None]] = {}
         self._encoders: dict[str, Callable[[dict, int, int], bytes]] = {}
         for folder in [builtin_schema_dir(), *folders]:
             self.load_folder(Path(folder))
@@ -187,6 +188,7 @@ class Registry:
         self.types[name] = kind
         self._decoders.pop(name, None)
         self._checkers.pop(name, None)
+        self._validators.pop(name, None)
         self._encoders.pop(name, None)
         return kind
 
@@ -291,6 +293,30 @@ class Registry:
         if kind is not None:
             self._decoders[type_name] = decode
         return decode
+
+    def validator(self, type_name: str) -> Callable[[bytes], Reject | None]:
+        """``decode``'s verdict without the message (built once per type): None for a payload
+        that ``decode`` accepts, else its Reject. What a checker of recorded files calls."""
+        check = self._validators.get(type_name)
+        if check is not None:
+            return check
+        kind = self.types.get(type_name)
+        fast_check = kind.fast_check if kind is not None else None
+        decode = self.decoder(type_name)
+
+        def check(data: bytes) -> Reject | None:
+            if fast_check is not None and len(data) <= MAX_PAYLOAD:
+                try:
+                    fast_check(data)
+                    return None
+                except _FAST_ERRORS:
+                    pass
+            result = decode(data)
+            return result if isinstance(result, Reject) else None
+
+        if kind is not None:
+            self._validators[type_name] = check
+        return check
 
     def header_checker(self, type_name: str) -> Callable[[bytes], tuple | dict | Reject] | None:
         """For a reader that keeps checked bytes and decodes only what it reads

@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, MessageIndex
+from mcap.records import Channel, Chunk, MessageIndex, Metadata, Schema
 from mcap.stream_reader import get_chunk_data_stream
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
@@ -124,11 +124,9 @@ def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator
     """The messages of ``topics`` (every topic when None) in file order, over every file of a
     split run when ``path`` is a folder or a glob (``run_files``).
 
-    What mcap's reader gives with ``log_time_order=False``, several times faster: mcap's record
-    classes read the channels, chunks and messages, chunks are decompressed as mcap does, but a
-    chunk's messages are split with one ``struct`` call each, only the wanted ones are kept, and
-    the indexes are skipped, not parsed. A file cut short yields what it holds, then raises
-    (``EndOfFile``, a ``McapError``; a record that does not parse, ``ValueError``)."""
+    What mcap's reader gives with ``log_time_order=False``, several times faster (``scan``). A
+    file cut short yields what it holds, then raises (``EndOfFile``, a ``McapError``; a record
+    that does not parse, ``ValueError``)."""
     for one in run_files(path):
         yield from _read_file(one, topics)
 
@@ -138,11 +136,37 @@ def _read_file(path: Path, topics: Collection[str] | None) -> Iterator[Recorded]
     want = None if topics is None else set(topics)
     channels: dict[int, tuple[str, str] | None] = {}
     """Channel id -> (topic, type) of a wanted channel, None for the others."""
+    for record in scan(path):
+        if record.__class__ is Scanned:
+            channel_id, sequence, log_time, publish_time, data = record
+            found = channels.get(channel_id)
+            if found is not None:
+                topic, type_name = found
+                yield Recorded(topic, sequence, log_time, publish_time, data, type_name)
+        elif isinstance(record, Channel):
+            wanted = want is None or record.topic in want
+            channels[record.id] = (
+                (record.topic, record.metadata.get("type", "")) if wanted else None
+            )
 
-    def channel(record: Channel) -> None:
-        wanted = want is None or record.topic in want
-        channels[record.id] = (record.topic, record.metadata.get("type", "")) if wanted else None
 
+class Scanned(NamedTuple):
+    """A Message record as ``scan`` gives it: its channel id, not its topic."""
+
+    channel_id: int
+    sequence: int
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+def scan(path: Path) -> Iterator[Scanned | Channel | Schema | Metadata]:
+    """The schemas, channels, messages and metadata of one MCAP file in file order, chunks
+    opened in place: mcap's record classes read the schemas, channels, chunks and metadata and
+    chunks are decompressed as mcap does, but a chunk's messages are split with one ``struct``
+    call each and the indexes and summary are skipped, not parsed. Several times faster than
+    mcap's ``StreamReader``; a file cut short yields what it holds, then raises (``EndOfFile``,
+    a ``McapError``; a record that does not parse, ``ValueError``)."""
     with open(path, "rb") as stream:
         if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
             raise InvalidMagic(0)
@@ -152,9 +176,11 @@ def _read_file(path: Path, topics: Collection[str] | None) -> Iterator[Recorded]
                 if len(head) < _RECORD.size:
                     raise EndOfFile()
                 opcode, length = _RECORD.unpack(head)
-                if opcode == Opcode.FOOTER:
+                if opcode == Opcode.FOOTER:  # a file whose end is cut off is cut short
+                    if len(stream.read(length + len(MCAP0_MAGIC))) < length + len(MCAP0_MAGIC):
+                        raise EndOfFile()
                     return
-                if opcode not in _READ:
+                if opcode not in _SCANNED:
                     stream.seek(length, os.SEEK_CUR)
                     continue
                 body = stream.read(length)
@@ -162,48 +188,44 @@ def _read_file(path: Path, topics: Collection[str] | None) -> Iterator[Recorded]
                     raise EndOfFile()
                 if opcode == Opcode.CHUNK:
                     chunk = Chunk.read(ReadDataStream(BytesIO(body)))
-                    data = get_chunk_data_stream(chunk)[0].read(chunk.uncompressed_size)
-                    yield from _chunk_messages(data, channels, channel)
-                elif opcode == Opcode.CHANNEL:
-                    channel(Channel.read(ReadDataStream(BytesIO(body))))
+                    yield from _chunk_records(
+                        get_chunk_data_stream(chunk)[0].read(chunk.uncompressed_size)
+                    )
+                elif opcode == Opcode.MESSAGE:
+                    yield Scanned(*_MESSAGE_FIELDS.unpack_from(body), body[22:])
                 else:
-                    channel_id, sequence, log_time, publish_time = _MESSAGE_FIELDS.unpack_from(body)
-                    found = channels.get(channel_id)
-                    if found is not None:
-                        topic, type_name = found
-                        yield Recorded(
-                            topic, sequence, log_time, publish_time, body[22:], type_name
-                        )
+                    yield _PARSED[opcode].read(ReadDataStream(BytesIO(body)))
         except struct.error as error:
             raise ValueError(f"{path}: a record does not parse (cut short?): {error}") from None
 
 
-_READ = {Opcode.CHUNK, Opcode.CHANNEL, Opcode.MESSAGE}
-"""The records ``read_messages`` reads; it skips the others (schemas, indexes, metadata...)."""
+_PARSED: dict[int, Any] = {
+    Opcode.SCHEMA: Schema,
+    Opcode.CHANNEL: Channel,
+    Opcode.METADATA: Metadata,
+}
+"""The records ``scan`` gives as mcap's record objects."""
+
+_SCANNED = {Opcode.CHUNK, Opcode.MESSAGE, *_PARSED}
+"""The records ``scan`` reads; it skips the others (indexes, statistics, summary...)."""
 
 _MESSAGE_FIELDS = struct.Struct("<HIQQ")
 """A Message record's fields before its data: channel, sequence, log and publish time."""
 
 
-def _chunk_messages(
-    data: bytes,
-    channels: dict[int, tuple[str, str] | None],
-    channel: Callable[[Channel], None],
-) -> Iterator[Recorded]:
-    """The wanted messages of one chunk's records (``read_messages``)."""
+def _chunk_records(data: bytes) -> Iterator[Scanned | Channel | Schema]:
+    """The records of one chunk's decompressed data (``scan``)."""
     head, record_head = _MESSAGE.unpack_from, _RECORD.unpack_from
     pos, end = 0, len(data)
     while pos < end:
         opcode, length = record_head(data, pos)
         if opcode == Opcode.MESSAGE:
             _, _, channel_id, sequence, log_time, publish_time = head(data, pos)
-            found = channels.get(channel_id)
-            if found is not None:
-                topic, type_name = found
-                payload = data[pos + 31 : pos + 9 + length]
-                yield Recorded(topic, sequence, log_time, publish_time, payload, type_name)
-        elif opcode == Opcode.CHANNEL:
-            channel(Channel.read(ReadDataStream(BytesIO(data[pos + 9 : pos + 9 + length]))))
+            payload = data[pos + 31 : pos + 9 + length]
+            yield Scanned(channel_id, sequence, log_time, publish_time, payload)
+        elif opcode in _PARSED:
+            body = ReadDataStream(BytesIO(data[pos + 9 : pos + 9 + length]))
+            yield _PARSED[opcode].read(body)
         pos += 9 + length
     if pos != end:
         raise struct.error(f"the last record runs {pos - end} bytes past the chunk")
@@ -377,6 +399,8 @@ class McapLog(RunLog):
         self.first_seq: dict[str, int] = {}
         self.finished = False
         self.failure: WriteFailure | None = None
+        self.busy_s = 0.0
+        """Wall time spent writing and finishing the file [s]."""
         self._last_log_time = 0
         self._cut = True
         """The file could be cut back after the failure (not on a read-only file system)."""
@@ -414,7 +438,14 @@ class McapLog(RunLog):
     def write_many(self, messages: Iterable[Record]) -> None:
         """``write`` each of ``messages`` in order, in one call (a tick's worth in ``hil sim``);
         the flush period is looked at once, after them. After a failed write each message is
-        only counted as lost."""
+        only counted as lost. The wall time it takes adds to ``busy_s``."""
+        start = time.perf_counter()
+        try:
+            self._write_many(messages)
+        finally:
+            self.busy_s += time.perf_counter() - start
+
+    def _write_many(self, messages: Iterable[Record]) -> None:
         if self.failure is not None:
             self._drop(messages)
             return
@@ -521,9 +552,16 @@ class McapLog(RunLog):
     def finish(self, extra: dict[str, Any] | None = None) -> None:
         """Write the gap counts and the summary, and close the file. After a failure: as far as
         the disk allows (``failure.closed`` says whether the summary went in); a failure here
-        is raised after that."""
+        is raised after that. The wall time it takes adds to ``busy_s``."""
         if self.finished:
             return
+        start = time.perf_counter()
+        try:
+            self._finish(extra)
+        finally:
+            self.busy_s += time.perf_counter() - start
+
+    def _finish(self, extra: dict[str, Any] | None) -> None:
         self.finished = True
         record = {
             "messages": self.count,

@@ -17,8 +17,8 @@ if TYPE_CHECKING:
     from runtime.campaign.spec import Campaign
 
 
-def jobs_of(campaign: Campaign, out: Path, executor: str) -> list[Job]:
-    """One job per run of ``campaign``, recording under ``out``."""
+def jobs_of(campaign: Campaign, out: Path, executor: str, writer: str = "inline") -> list[Job]:
+    """One job per run of ``campaign``, recording under ``out`` (``writer``: see ``Job``)."""
     from runtime.campaign.run import Job
 
     return [
@@ -32,6 +32,7 @@ def jobs_of(campaign: Campaign, out: Path, executor: str) -> list[Job]:
             figures=campaign.figures,
             out=str(out),
             executor=executor,
+            writer=writer,
         )
         for run in campaign.runs
     ]
@@ -49,20 +50,22 @@ def run_campaign(
     import yaml
 
     from runtime.campaign import spec as spec_mod
-    from runtime.campaign.execute import Progress, check_workers, ray_available, run_all
+    from runtime.campaign.execute import Progress, check_workers, run_all
     from runtime.campaign.results import complete_rows, write_csv, write_report
     from runtime.campaign.run import finished_row
     from runtime.scenarios import find_config
 
     campaign = spec_mod.load(Path(path), find_config)
-    if workers is None:  # one per core on Ray, else one after another in this process
-        workers = (os.cpu_count() or 1) if ray_available() else 1
+    cores = os.cpu_count() or 1
+    if workers is None:  # one per core
+        workers = cores
     check_workers(workers, address)
     out = Path(out or Path("campaigns") / campaign.name).resolve()
     (out / "runs").mkdir(parents=True, exist_ok=True)
     (out / "spec.yaml").write_text(yaml.safe_dump(campaign.check, sort_keys=False))
     shutil.copyfile(campaign.source, out / "campaign.yaml")
-    jobs = jobs_of(campaign, out, executor)
+    spare = not address and workers < cores  # a core for each run's MCAP writer
+    jobs = jobs_of(campaign, out, executor, "process" if spare else "inline")
     rows: dict[str, dict] = {}
     if resume:
         for job in jobs:
@@ -78,8 +81,13 @@ def run_campaign(
         rows[row["id"]] = row
         progress.count(row)
 
+    events: list[str] = []
+    """What happened on the way (a host lost, runs run again), for the report too."""
+
     def say(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
+        if not text.startswith("running "):
+            events.append(text)
 
     finished = True
     try:
@@ -92,7 +100,7 @@ def run_campaign(
         table = complete_rows(campaign, rows)
         note = "" if finished else "; interrupted, `--resume` runs the rest"
         write_csv(out / "results.csv", campaign, table)
-        write_report(out, campaign, table, {j.id: j for j in jobs}, note)
+        write_report(out, campaign, table, {j.id: j for j in jobs}, note, events)
     passed = sum(r["result"] == "pass" for r in table)
     errors = sum(r["result"] == "error" for r in table)
     print(
@@ -123,10 +131,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("spec", help="campaign YAML (configs/campaigns/...)")
     p.add_argument("--out", help="results folder (default campaigns/<name>)")
     p.add_argument(
-        "--workers", type=_positive, help="local Ray workers (default: one per core; without "
-        "Ray, 1: the runs one after another in this process)",
+        "--workers", type=_positive, help="worker processes on this machine (default: one per "
+        "core; 1: the runs one after another in this process)",
     )  # fmt: skip
-    p.add_argument("--address", help="join this Ray cluster (e.g. ray://head:10001 or auto)")
+    p.add_argument("--address", help="run on this Ray cluster instead (head:6379, "
+                   "ray://head:10001 or auto); --out must be a folder every host sees")  # fmt: skip
     p.add_argument("--executor", choices=EXECUTORS, default="sim", help="hil sim (default) or "
                    "a lockstep hil up on its own port per run")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="skip runs already complete in --out")

@@ -1,12 +1,14 @@
-"""Fanning the runs of a campaign out: one Ray task per run (a local Ray started here, or a
-cluster joined with an address), or, without Ray and with one worker, one run after another in
-this process. A run that raises, overruns its time limit or whose worker dies is an error row
-with the reason; the campaign goes on. Ctrl-C stops what is in flight and keeps what finished.
-With a Ray of the command's own, the runs in flight on this host are killed and the session's
-end ends the others; they are not cancelled through Ray, whose task manager can abort the
-command when a task's reply races its cancel ("Tried to complete task that was not pending",
-Ray 2.61). A Ray session that the caller holds goes on, so there each task is cancelled. A run
-over its time limit is killed the same way when it runs on this host, else cancelled.
+"""Fanning the runs of a campaign out: on this machine, a pool of worker processes (one run
+each at a time, runtime/campaign/pool.py) or, with one worker, one run after another in this
+process; on a Ray cluster joined with an address, one Ray task per run. A run that raises,
+overruns its time limit or whose worker dies is an error row with the reason; the campaign goes
+on. On Ray, a run whose host is lost (its node died) is run again elsewhere, once, and the
+report says so. Ctrl-C stops what is in flight and keeps what finished: the runs in flight on
+this host are killed and the Ray session's end ends the others; they are not cancelled through
+Ray, whose task manager can abort the command when a task's reply races its cancel ("Tried to
+complete task that was not pending", Ray 2.61). A Ray session that the caller holds goes on, so
+there each task is cancelled. A run over its time limit is killed the same way when it runs on
+this host, else cancelled.
 """
 
 from __future__ import annotations
@@ -102,8 +104,12 @@ def ray_available() -> bool:
 
 
 def _task(job: dict[str, Any], time_limit: float) -> Row:
-    """The Ray task body: one run."""
-    return execute(Job(**job), time_limit)
+    """The Ray task body: one run; its ``host`` is the address Ray knows its node by."""
+    import ray
+
+    row = execute(Job(**job), time_limit)
+    row["host"] = ray.util.get_node_ip_address()
+    return row
 
 
 @contextmanager
@@ -148,10 +154,22 @@ def _reason(error: BaseException) -> str:
     return f"{type(error).__name__}: {error}"[:300].replace("\n", " ")
 
 
+RERUNS = 2
+"""How many times a run whose Ray worker or host died is run again before it is an error row:
+a host lost mid-campaign is seen first as a dead worker and then, once Ray marks the node dead,
+as a dead node, so a first re-run can land on it still."""
+
+
 def run_on_ray(
-    jobs: Iterable[Job], time_limit: float, workers: int, address: str | None, on_row: OnRow
+    jobs: Iterable[Job],
+    time_limit: float,
+    workers: int,
+    address: str | None,
+    on_row: OnRow,
+    say: Callable[[str], None] = print,
 ) -> bool:
-    """Every job as a Ray task, at most one per slot in flight; False if interrupted."""
+    """Every job as a Ray task, at most one per slot in flight; False if interrupted. A run
+    whose worker or host died is submitted again (``RERUNS``), said through ``say``."""
     import ray
 
     owned = not ray.is_initialized()
@@ -162,6 +180,8 @@ def run_on_ray(
         inflight: dict[Any, tuple[Job, float]] = {}
         started: dict[Any, float] = {}
         """When each run in flight began (its pid file appeared) [s, monotonic]."""
+        lost: dict[str, int] = {}
+        """How many times each run's worker or host died under it."""
         try:
             while pending or inflight:
                 while pending and len(inflight) < slots:
@@ -176,7 +196,17 @@ def run_on_ray(
                     try:
                         on_row(ray.get(ref))
                     except ray.exceptions.RayError as error:
+                        died = isinstance(
+                            error, ray.exceptions.WorkerCrashedError | ray.exceptions.NodeDiedError
+                        )
+                        lost[job.id] = lost.get(job.id, 0) + died
+                        if died and lost[job.id] <= RERUNS:
+                            say(f"{job.id}: its Ray worker or host died ({type(error).__name__}); "
+                                "running it again")  # fmt: skip
+                            pending.appendleft(job)
+                            continue
                         on_row(error_row(job, _reason(error), time.monotonic() - begun))
+                slots = _slots(slots, address)
                 now = time.monotonic()
                 for ref, (job, submitted) in list(inflight.items()):
                     if ref not in started and job.pid_file.exists():
@@ -203,6 +233,15 @@ def run_on_ray(
                     on_row(row)
             return False
     return True
+
+
+def _slots(slots: int, address: str | None) -> int:
+    """The task slots of a cluster now (its CPUs: hosts come and go), else ``slots``."""
+    if not address:
+        return slots
+    import ray
+
+    return int(ray.cluster_resources().get("CPU", 0)) or 1
 
 
 def kill_local_runs(jobs: Iterable[Job]) -> list[int]:
@@ -265,11 +304,11 @@ def run_in_process(jobs: Iterable[Job], time_limit: float, on_row: OnRow) -> boo
 
 
 def check_workers(workers: int, address: str | None) -> None:
-    """Fail with one sentence when Ray is needed (more than one worker, a cluster) but absent."""
-    if (address or workers > 1) and not ray_available():
+    """Fail with one sentence when Ray is needed (a cluster) but absent."""
+    if address and not ray_available():
         raise ConfigError(
-            "--workers/--address: Ray is not installed (pip install 'auv-hil[campaign]'); "
-            "--workers 1 runs the campaign in this process"
+            "--address: Ray is not installed (pip install 'auv-hil[campaign]'); without "
+            "--address the runs go to worker processes on this machine"
         )
 
 
@@ -281,11 +320,16 @@ def run_all(
     on_row: OnRow,
     say: Callable[[str], None],
 ) -> bool:
-    """Ray when it is installed, else (one worker) in this process."""
+    """On the Ray cluster at ``address``; else on a pool of ``workers`` processes here, or,
+    with one worker, in this process."""
     check_workers(workers, address)
-    if ray_available():
-        where = address or f"a local Ray with {workers} worker{'s' * (workers > 1)}"
-        say(f"running {len(jobs)} runs on {where}")
-        return run_on_ray(jobs, time_limit, workers, address, on_row)
-    say(f"Ray is not installed: running the {len(jobs)} runs one after another in this process")
+    if address:
+        say(f"running {len(jobs)} runs on the Ray cluster at {address}")
+        return run_on_ray(jobs, time_limit, workers, address, on_row, say)
+    if workers > 1:
+        from runtime.campaign.pool import run_on_pool
+
+        say(f"running {len(jobs)} runs on {workers} worker processes")
+        return run_on_pool(jobs, time_limit, workers, on_row)
+    say(f"running the {len(jobs)} runs one after another in this process")
     return run_in_process(jobs, time_limit, on_row)

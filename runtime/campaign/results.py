@@ -22,6 +22,7 @@ TAIL = [
     "error",
     "warnings",
     "exit_code",
+    "host",
     "wall_time_s",
     "mcap",
     "digest",
@@ -145,9 +146,15 @@ def _severity(row: Row, by: str | None) -> tuple[int, float]:
 
 
 def write_report(
-    folder: Path, campaign: Campaign, rows: Sequence[Row], jobs: Mapping[str, Job], note: str
+    folder: Path,
+    campaign: Campaign,
+    rows: Sequence[Row],
+    jobs: Mapping[str, Job],
+    note: str,
+    events: Sequence[str] = (),
 ) -> None:
-    """report.md beside results.csv, with its pictures."""
+    """report.md beside results.csv, with its pictures; ``events``: what happened on the way
+    (a host lost, runs run again), a line each."""
     total = len(campaign.runs)
     passed = sum(r["result"] == PASS for r in rows)
     errors = sum(r["result"] == "error" for r in rows)
@@ -162,6 +169,11 @@ def write_report(
         + (", ".join(f"`{k}={json.dumps(v)}`" for k, v in campaign.fixed.items()) or "none"),
         "",
     ]  # fmt: skip
+    hosts = sorted({str(r["host"]) for r in rows if r.get("host")})
+    if hosts:
+        lines += ["Hosts: " + ", ".join(f"`{h}`" for h in hosts), ""]
+    if events:
+        lines += ["## What happened on the way", "", *(f"- {e}" for e in events), ""]
     pictures = _plots(folder, campaign, rows)
     if campaign.heatmap and rows:
         x, y = campaign.heatmap

@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import shlex
+import socket
 import subprocess
 import sys
 import time
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from runtime import keys
+from runtime.executors import RunResult
 from runtime.mcap_log import read_messages
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
@@ -40,6 +42,8 @@ class Job:
     figures: dict[str, str]
     out: str
     executor: str = "sim"
+    writer: str = "inline"
+    """Where ``hil sim`` writes the MCAP: in line, or in a child process when a core is spare."""
 
     @property
     def mcap(self) -> Path:
@@ -98,16 +102,16 @@ def figure(figures: Mapping[str, Any], dotted: str) -> Any:
     return node
 
 
-def _simulate(job: Job) -> int:
-    """``hil sim`` through its own parser and command function, in this process, writing in
-    line: every core already runs a run of its own."""
-    from runtime.cli import build_parser
+def _simulate(job: Job) -> RunResult:
+    """``hil sim`` through its own parser and command function, in this process, without the
+    node types' summaries (``hil check`` of the run gives the same figures)."""
+    from runtime.cli import build_parser, simulate
 
-    args = build_parser().parse_args(["sim", *job.argv(), "--quiet", "--writer", "inline"])
-    return args.func(args)
+    argv = ["sim", *job.argv(), "--quiet", "--writer", job.writer]
+    return simulate(build_parser().parse_args(argv), summaries=False)
 
 
-def _lockstep(job: Job, time_limit: float, log: TextIO) -> int:
+def _lockstep(job: Job, time_limit: float, log: TextIO) -> RunResult:
     """``hil up --clock lockstep`` on a free loopback port, a child process writing to ``log``."""
     from runtime.transport import free_local_endpoint
 
@@ -116,35 +120,48 @@ def _lockstep(job: Job, time_limit: float, log: TextIO) -> int:
     done = subprocess.run(
         argv, timeout=time_limit, check=False, stdin=subprocess.DEVNULL, stdout=log, stderr=log
     )
-    return done.returncode
+    return RunResult(done.returncode, "hil up --clock lockstep")
 
 
-def execute(job: Job, time_limit: float = 3600.0) -> dict[str, Any]:
-    """Run, record and check ``job``; its row of results.csv (also left in ``job.result_file``)."""
+def execute(job: Job, time_limit: float = 3600.0, sent: float | None = None) -> dict[str, Any]:
+    """Run, record and check ``job``; its row of results.csv (also left in ``job.result_file``).
+    The row's ``timing`` (kept in the JSON file, not in results.csv) says where its wall time
+    went: from ``sent`` (when the driver on this host handed it over, monotonic) to its start,
+    loading the stack, building the nodes, stepping them (the recorder's writes included;
+    ``recorder_s`` is their share), closing the recording, judging (``hil check`` and the
+    digest) and writing the row [s]."""
     from runtime.check import check
 
+    start = time.monotonic()
     job.mcap.parent.mkdir(parents=True, exist_ok=True)
     job.pid_file.write_text(str(os.getpid()))
-    start = time.monotonic()
     row: dict[str, Any] = {"id": job.id, "seed": job.seed, "mcap": str(job.mcap)}
+    row["host"] = socket.gethostname()
     try:
         with (
             open(job.mcap.with_suffix(".log"), "w") as log,
             contextlib.redirect_stdout(log),
             contextlib.redirect_stderr(log),
         ):
-            code = _lockstep(job, time_limit, log) if job.executor == "lockstep" else _simulate(job)
+            ran = _lockstep(job, time_limit, log) if job.executor == "lockstep" else _simulate(job)
+        judging = time.monotonic()
         result = check(job.mcap, Path(job.spec))
-        row["exit_code"] = code
+        row["exit_code"] = ran.code
         row["result"] = PASS if result.ok else FAIL
         row["failed_bounds"] = " ".join(v.where for v in result.verdicts if not v.ok)
         row["error"] = ""
         for column, dotted in job.figures.items():
             row[column] = figure(result.figures, dotted)
         row["digest"] = stream_digest(job.mcap)
-        row["wall_time_s"] = round(time.monotonic() - start, 3)
+        writing = time.monotonic()
+        row["wall_time_s"] = round(writing - start, 3)
+        timing = {k: round(v, 4) for k, v in ran.details.get("timing", {}).items() if v is not None}
+        row["timing"] = {**timing, "judging_s": round(writing - judging, 4)}
+        if sent is not None:
+            row["timing"]["dispatch_s"] = round(start - sent, 4)
         checked = result.to_json()
         job.result_file.write_text(json.dumps({"row": row, "check": checked}, default=str))
+        row["timing"]["row_s"] = round(time.monotonic() - writing, 4)
     finally:
         job.pid_file.unlink(missing_ok=True)
     return row

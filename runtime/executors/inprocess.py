@@ -13,6 +13,7 @@ failed its check) go through ``deliver``, whose sink puts them in the same batch
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 
 from runtime.binding import Binding, InputBuffer, Sink, deliver
@@ -39,7 +40,9 @@ def run(
     progress_every: float = PROGRESS_EVERY_S,
 ) -> RunResult:
     """Run ``stack`` until a node asks to stop or ``duration`` [s] of run time has passed;
-    ``progress`` is called with the run time [s] at its start and every ``progress_every`` [s]."""
+    ``progress`` is called with the run time [s] at its start and every ``progress_every`` [s].
+    ``details["timing"]`` gives the wall time of building the nodes and of stepping them [s]."""
+    begin = time.perf_counter()
     registry = Registry(stack.schema_dirs())
     bindings = [Binding(stack.build(name), registry, epoch_ns, "inprocess") for name in stack.nodes]
     readers: dict[str, list[Binding]] = {}
@@ -72,6 +75,7 @@ def run(
     next_progress = 0
     progress_every_ns = max(1, round(progress_every * NS))
     nobody: list[Binding] = []
+    built = time.perf_counter()
     try:
         while end_ns is None or t_ns < end_ns:
             t_abs = epoch_ns + t_ns
@@ -123,7 +127,9 @@ def run(
         for binding in bindings:
             binding.node.close()
     t_end = t_ns / NS
+    timing = {"build_s": built - begin, "stepping_s": time.perf_counter() - built}
     if stop is None:
-        return RunResult(EXIT_OK, f"duration {duration:g} s reached", t_end, messages)
-    ok, reason = stop
-    return RunResult(EXIT_OK if ok else EXIT_MISSION_FAILED, reason, t_end, messages)
+        reason, code = f"duration {duration:g} s reached", EXIT_OK
+    else:
+        reason, code = stop[1], EXIT_OK if stop[0] else EXIT_MISSION_FAILED
+    return RunResult(code, reason, t_end, messages, {"timing": timing})

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from hil_testkit import pick_port, read_mcap, stack_runs
+from netns_kit import Pair, make_pair, remove, skip_reason
 
 
 @pytest.fixture
@@ -20,3 +23,16 @@ def demo_recordings(tmp_path_factory) -> dict:
     assert sim_run.returncode == 0, sim_run.stdout + sim_run.stderr
     assert up_run.returncode == 0, up_run.stdout + up_run.stderr
     return {"sim": read_mcap(sim), "lockstep": read_mcap(up), "up_run": up_run, "dir": tmp}
+
+
+@pytest.fixture
+def pair(request) -> Pair:
+    """A fresh namespace pair named after this pid; removed by a finalizer, pass or fail."""
+    reason = skip_reason()
+    if reason:
+        pytest.skip(reason)
+    pid = os.getpid()
+    net = f"10.213.{(pid // 64) % 256}.{(pid % 64) * 4}"
+    a, b = f"hilpa{pid}", f"hilpb{pid}"
+    request.addfinalizer(lambda: [remove(ns) for ns in (a, b)])
+    return make_pair(a, b, net)

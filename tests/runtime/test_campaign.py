@@ -273,19 +273,27 @@ def test_a_campaign_file_with_a_duplicate_key_fails_at_load(tmp_path):
         spec_mod.load(path, find_config)
 
 
-def test_without_ray_one_worker_runs_in_process(smoke_two, tmp_path):
+def test_without_ray_a_campaign_runs_here_and_only_a_cluster_needs_it(smoke_two, tmp_path):
     blocker = tmp_path / "no_ray" / "ray"
     blocker.mkdir(parents=True)
     (blocker / "__init__.py").write_text("raise ImportError('ray is blocked for this test')\n")
     env = {**os.environ, "PYTHONPATH": f"{blocker.parent}{os.pathsep}{REPO}"}
-    argv = [*hil_argv(), "campaign", str(SMOKE), "--out", str(tmp_path / "out")]
-    two = subprocess.run([*argv, "--workers", "2"], env=env, capture_output=True, text=True)
-    assert two.returncode == 2 and "Ray is not installed" in two.stderr
-    one = subprocess.run([*argv, "--workers", "1"], env=env, capture_output=True, text=True)
-    assert one.returncode == 0, one.stderr
-    assert "running the 4 runs one after another in this process" in one.stderr
-    digests = {r["id"]: r["digest"] for r in read_rows(tmp_path / "out")}
-    assert digests == {r["id"]: r["digest"] for r in read_rows(smoke_two)}
+    argv = [*hil_argv(), "campaign", str(SMOKE)]
+    cluster = subprocess.run(
+        [*argv, "--out", str(tmp_path / "c"), "--address", "auto"],
+        env=env, capture_output=True, text=True,
+    )  # fmt: skip
+    assert cluster.returncode == 2 and "Ray is not installed" in cluster.stderr
+    for workers, said in (("1", "one after another in this process"), ("2", "2 worker processes")):
+        out = tmp_path / f"out{workers}"
+        done = subprocess.run(
+            [*argv, "--out", str(out), "--workers", workers],
+            env=env, capture_output=True, text=True,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        assert said in done.stderr
+        digests = {r["id"]: r["digest"] for r in read_rows(out)}
+        assert digests == {r["id"]: r["digest"] for r in read_rows(smoke_two)}
 
 
 def test_the_shipped_campaigns_load_with_their_runs():

@@ -11,16 +11,13 @@ Real time only: lockstep across a cut link stalls by design (see docs/partitions
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
 import subprocess
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 from hil_testkit import REPO, assert_topics_hold_their_types, hil_argv, read_mcap
+from netns_kit import Pair
 
 from runtime import transport
 from runtime.executors import EXIT_OK, EXIT_RUNTIME
@@ -51,83 +48,6 @@ def test_a_router_redials_for_ever_a_client_gives_up():
     assert linked["retry"]["period_max_ms"] <= 1000  # a healed link rejoins within a second
     client = transport.session_config(section, "client", connect=primary)["connect"]
     assert client["timeout_ms"] == 10000 and client["exit_on_failure"] is True
-
-
-def _skip_reason() -> str | None:
-    if os.geteuid() != 0:
-        return "needs root (ip netns, veth)"
-    if shutil.which("ip") is None:
-        return "needs iproute2 (the ip command)"
-    probe = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True)
-    if probe.returncode != 0:
-        return f"ip netns does not work here: {probe.stderr.strip()}"
-    return None
-
-
-def ip(*args: str) -> None:
-    """Run ``ip ARGS``; fail the test with its stderr if it fails."""
-    done = subprocess.run(["ip", *args], capture_output=True, text=True)
-    assert done.returncode == 0, f"ip {' '.join(args)}: {done.stderr}"
-
-
-@dataclass
-class Pair:
-    """Two namespaces joined by a veth pair on a private /30, nothing else reachable."""
-
-    a: str
-    b: str
-    veth_a: str
-    veth_b: str
-    addr_a: str
-    addr_b: str
-
-    def cut(self) -> None:
-        ip("-n", self.b, "link", "set", self.veth_b, "down")
-
-    def restore(self) -> None:
-        ip("-n", self.b, "link", "set", self.veth_b, "up")
-
-
-def _remove(ns: str) -> None:
-    """Kill what still runs in ``ns`` (only processes this test started there), delete it."""
-    pids = subprocess.run(["ip", "netns", "pids", ns], capture_output=True, text=True)
-    for pid in pids.stdout.split():
-        try:
-            os.kill(int(pid), signal.SIGKILL)
-        except (ProcessLookupError, ValueError):
-            pass
-    subprocess.run(["ip", "netns", "del", ns], capture_output=True)
-
-
-@pytest.fixture
-def pair(request) -> Pair:
-    """A fresh namespace pair named after this pid; removed by a finalizer, pass or fail."""
-    reason = _skip_reason()
-    if reason:
-        pytest.skip(reason)
-    pid = os.getpid()
-    net = f"10.213.{(pid // 64) % 256}.{(pid % 64) * 4}"
-    base = net.rsplit(".", 1)[0]
-    last = int(net.rsplit(".", 1)[1])
-    p = Pair(
-        a=f"hilpa{pid}",
-        b=f"hilpb{pid}",
-        veth_a=f"hva{pid}",
-        veth_b=f"hvb{pid}",
-        addr_a=f"{base}.{last + 1}",
-        addr_b=f"{base}.{last + 2}",
-    )
-    request.addfinalizer(lambda: [_remove(ns) for ns in (p.a, p.b)])
-    ip("netns", "add", p.a)
-    ip("netns", "add", p.b)
-    ip("link", "add", p.veth_a, "netns", p.a, "type", "veth", "peer", "name", p.veth_b,
-       "netns", p.b)  # fmt: skip
-    ip("-n", p.a, "addr", "add", f"{p.addr_a}/30", "dev", p.veth_a)
-    ip("-n", p.b, "addr", "add", f"{p.addr_b}/30", "dev", p.veth_b)
-    for ns, dev in ((p.a, p.veth_a), (p.b, p.veth_b)):
-        ip("-n", ns, "link", "set", "lo", "up")
-        ip("-n", ns, "link", "set", dev, "up")
-    return p
 
 
 class NsHil:
