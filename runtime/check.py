@@ -15,6 +15,7 @@ Times are seconds and rates hertz in every figure; the file stores integer nanos
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import math
 import struct
@@ -28,6 +29,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Metadata, Schema
 
+from runtime import keys
 from runtime.codec import Registry, Reject
 from runtime.config import ConfigError, find_spec, read_yaml, shipped_specs
 from runtime.errors import UnreadableRun
@@ -53,6 +55,9 @@ class TopicLog:
     sequence: list[int] = field(default_factory=list)
     failures: dict[str, int] = field(default_factory=dict)
     first_failure: str = ""
+    stream: Any = None
+    """A sha256 of its messages' stamps, seq and payloads in order (``RunLog.digest``); None
+    for the ``stats/*`` topics, wall-clock diagnostics."""
 
 
 @dataclass
@@ -64,6 +69,18 @@ class RunLog:
     topics: dict[str, TopicLog] = field(default_factory=dict)
     truncated: str | None = None
     hygiene: dict[str, Any] = field(default_factory=dict)
+
+    def digest(self) -> str:
+        """A hash of the recorded stream: per data topic its messages' stamps, seq and payload
+        bytes in order, the topics in name order. ``stats/*`` and the file's own headers are
+        left out, so equal streams give equal digests whoever recorded them, in one file or
+        split."""
+        total = hashlib.sha256()
+        for topic in sorted(self.topics):
+            log = self.topics[topic]
+            if log.stream is not None and log.sequence:
+                total.update(topic.encode() + b"\0" + log.stream.digest())
+        return total.hexdigest()
 
     @property
     def config(self) -> dict:
@@ -139,6 +156,13 @@ def read_run(path: Path, validate: bool = True) -> RunLog:
     return run
 
 
+_STREAM_HEAD = struct.Struct("<QQQ")
+"""What the digest hashes before a payload: its stamp, seq and length."""
+
+_STATS = keys.stats("")
+"""The prefix of the ``stats/*`` topics, which the digest leaves out."""
+
+
 def _read_file(run: RunLog, path: Path, validate: bool) -> str | None:
     """The records of one file into ``run`` (``scan``: what mcap's stream reader gives, faster);
     why reading stopped early, or None."""
@@ -154,6 +178,9 @@ def _read_file(run: RunLog, path: Path, validate: bool) -> str | None:
                 log.log_time.append(log_time)
                 log.publish_time.append(publish_time)
                 log.sequence.append(sequence)
+                if log.stream is not None:
+                    log.stream.update(_STREAM_HEAD.pack(publish_time, sequence, len(data)))
+                    log.stream.update(data)
                 if validate:
                     reject = validator.check(type_name, data)
                     if reject is not None:
@@ -162,6 +189,8 @@ def _read_file(run: RunLog, path: Path, validate: bool) -> str | None:
             elif isinstance(record, Channel):
                 type_name = type_of.get(record.schema_id, "")
                 log = run.topics.setdefault(record.topic, TopicLog(record.topic, type_name))
+                if log.stream is None and not record.topic.startswith(_STATS):
+                    log.stream = hashlib.sha256()
                 channels[record.id] = (log, type_name)
             elif isinstance(record, Schema):
                 type_of[record.id] = record.name
@@ -285,6 +314,7 @@ def run_figures(run: RunLog) -> dict[str, Any]:
         "seed": meta.get("seed", ""),
         "epoch_ns": epoch,
         "messages": sum(len(t.log_time) for t in run.topics.values()),
+        "digest": run.digest(),
         "topics": len(run.topics),
         "truncated": run.truncated is not None or failure is not None,
         "truncated_reason": run.truncated,

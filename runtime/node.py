@@ -12,7 +12,7 @@ import importlib
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, ClassVar
 
 import numpy as np
@@ -143,6 +143,13 @@ class Node:
         """Release what the node holds (hardware links, files); called once at shutdown."""
 
 
+@functools.cache
+def registered_types() -> tuple[EntryPoint, ...]:
+    """The node types installed packages register (``auv_hil.nodes`` entry points), read once
+    per process: reading them walks every installed distribution."""
+    return tuple(entry_points(group=NODE_GROUP))
+
+
 def resolve_type(type_name: str) -> type[Node]:
     """The Node class for ``type_name``: a registered name, or ``package.module:Class``."""
     if ":" in type_name:
@@ -150,9 +157,9 @@ def resolve_type(type_name: str) -> type[Node]:
         module = importlib.import_module(module_name)
         cls = getattr(module, class_name, None)
     else:
-        found = [ep for ep in entry_points(group=NODE_GROUP) if ep.name == type_name]
+        found = [ep for ep in registered_types() if ep.name == type_name]
         if not found:
-            known = sorted(ep.name for ep in entry_points(group=NODE_GROUP))
+            known = sorted(ep.name for ep in registered_types())
             raise LookupError(f"unknown node type {type_name!r} (registered: {known})")
         cls = found[0].load()
     if not (isinstance(cls, type) and issubclass(cls, Node)):

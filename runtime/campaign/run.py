@@ -8,7 +8,6 @@ writes: a run whose MCAP and JSON are both there is complete (``--resume`` skips
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import shlex
@@ -21,9 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from runtime import keys
 from runtime.executors import RunResult
-from runtime.mcap_log import read_messages
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
 """A run's result: every bound held, a bound failed, or the run did not finish (the reason)."""
@@ -73,23 +70,11 @@ class Job:
 
 
 def stream_digest(path: Path) -> str:
-    """A hash of the recorded stream: per data topic its messages' stamps, seq and payload bytes
-    in order, the topics in name order. ``stats/*`` (wall-clock diagnostics) and the file's
-    own headers are left out, so equal streams give equal digests whoever recorded them."""
-    per_topic: dict[str, Any] = {}
-    stats = keys.stats("")
-    for message in read_messages(path):
-        if message.topic.startswith(stats):
-            continue
-        h = per_topic.setdefault(message.topic, hashlib.sha256())
-        h.update(message.publish_time.to_bytes(8, "little"))
-        h.update(message.sequence.to_bytes(8, "little"))
-        h.update(len(message.data).to_bytes(8, "little"))
-        h.update(message.data)
-    total = hashlib.sha256()
-    for topic in sorted(per_topic):
-        total.update(topic.encode() + b"\0" + per_topic[topic].digest())
-    return total.hexdigest()
+    """The digest of the stream recorded in ``path`` (``check.RunLog.digest``; ``hil check``
+    reports it as ``run.digest``)."""
+    from runtime.check import read_run
+
+    return read_run(path, validate=False).digest()
 
 
 def figure(figures: Mapping[str, Any], dotted: str) -> Any:
@@ -152,7 +137,7 @@ def execute(job: Job, time_limit: float = 3600.0, sent: float | None = None) -> 
         row["error"] = ""
         for column, dotted in job.figures.items():
             row[column] = figure(result.figures, dotted)
-        row["digest"] = stream_digest(job.mcap)
+        row["digest"] = result.figures["run"]["digest"]
         writing = time.monotonic()
         row["wall_time_s"] = round(writing - start, 3)
         timing = {k: round(v, 4) for k, v in ran.details.get("timing", {}).items() if v is not None}
