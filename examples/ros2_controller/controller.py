@@ -11,8 +11,8 @@ time is the run's time on ``/clock``, so the loop follows ``hil up --clock warp=
 
 It commands zero (and says so) while a state, a target or the mission's ``running`` or
 ``positioning`` state is missing or older than 0.5 s of ROS time. It exits once the mission is
-complete or aborted, or when ``/clock`` has been silent for 5 s of wall time, and prints one
-JSON line of counts.
+complete or aborted, when ``/clock`` has been silent for 5 s of wall time, or on Ctrl-C
+(SIGINT), and prints one JSON line of counts.
 
     python controller.py [--vehicle sirene] [--U-d 0.5] [--domain-id N]
 """
@@ -30,6 +30,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -140,7 +141,7 @@ def main() -> int:
             rclpy.spin_once(node, timeout_sec=0.1)
             if node.seen_clock and time.monotonic() - node.last_clock_wall > 5.0:
                 node.done = "the run's /clock stopped"
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C: rclpy shuts down first
         node.done = "interrupted"
     print(json.dumps({**node.counts, "done": node.done}), flush=True)
     node.destroy_node()

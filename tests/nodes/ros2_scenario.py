@@ -6,11 +6,16 @@ loopback-only network namespace (DDS discovery never leaves the machine):
 Starts ``hil up STACK --clock warp=N --record RUN.mcap`` and
 ``examples/ros2_controller/controller.py`` as two processes, and, in this process, an rclpy
 node that watches ``/clock`` and, as asked, kills the controller (SIGKILL) once the run's
-clock passes ``--kill-at`` seconds, or floods the bridge with garbage commands (NaN and inf
-wrenches, wrenches out of range, thrust arrays of the wrong length or out of range) from
-``--garbage-from`` seconds on. Waits for matching (publisher and subscription counts), never
-for a fixed time. Writes one JSON object: the exit codes and outputs of both processes, the
-run time of the kill, the garbage sent by kind (in all, and as it went).
+clock passes ``--kill-at`` seconds and, with ``--restart-at``, starts a new controller process
+once the clock passes that (the first one killed), or floods the bridge with garbage commands
+(NaN and inf wrenches, wrenches out of range, thrust arrays of the wrong length or out of
+range) from ``--garbage-from`` seconds on. Waits for matching (publisher and subscription
+counts), never for a fixed time. Writes one JSON object: the exit codes and outputs of the
+processes, the run time of the kill and of the restart, the garbage sent by kind (in all, and
+as it went).
+
+A restarted controller is still running when ``hil up`` ends (its mission is not over): it is
+stopped with SIGINT, as Ctrl-C would, and prints its counts.
 """
 
 from __future__ import annotations
@@ -66,6 +71,7 @@ def main() -> int:
     parser.add_argument("--warp", type=float, default=4.0)
     parser.add_argument("--vehicle", default="sirene")
     parser.add_argument("--kill-at", type=float, default=None, help="run time [s]")
+    parser.add_argument("--restart-at", type=float, default=None, help="run time [s]")
     parser.add_argument("--garbage-from", type=float, default=None, help="run time [s]")
     parser.add_argument("--garbage-every", type=int, default=1, help="per /clock message")
     args = parser.parse_args()
@@ -78,10 +84,15 @@ def main() -> int:
         [*hil(), "up", args.stack, "--clock", f"warp={args.warp:g}", "--record", str(args.record)],
         stdout=up_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True,
     )  # fmt: skip
-    controller = subprocess.Popen(
-        [sys.executable, str(CONTROLLER), "--vehicle", args.vehicle],
-        stdout=subprocess.PIPE, stderr=ctl_log, stdin=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
+
+    def start_controller() -> subprocess.Popen:
+        return subprocess.Popen(
+            [sys.executable, str(CONTROLLER), "--vehicle", args.vehicle],
+            stdout=subprocess.PIPE, stderr=ctl_log, stdin=subprocess.DEVNULL, text=True,
+        )  # fmt: skip
+
+    controller = start_controller()
+    restarted: subprocess.Popen | None = None
     rclpy.init()
     node = rclpy.create_node("ros2_scenario")
     clock = {"ns": 0, "first_ns": 0, "ticks": 0}
@@ -97,7 +108,7 @@ def main() -> int:
     sent: dict[str, int] = {}
     series: list[tuple[int, dict[str, int]]] = []
     """(the run's clock [ns], garbage sent so far by kind) after each burst."""
-    killed_at = None
+    killed_at = restarted_at = None
     seen_ticks = 0
     while up.poll() is None:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -107,6 +118,9 @@ def main() -> int:
         if args.kill_at is not None and killed_at is None and t >= args.kill_at:
             controller.send_signal(signal.SIGKILL)
             killed_at = clock["ns"]
+        restart = args.restart_at is not None and killed_at is not None and restarted is None
+        if restart and t >= args.restart_at:
+            restarted, restarted_at = start_controller(), clock["ns"]
         flooding = args.garbage_from is not None and t >= args.garbage_from
         if flooding and wrenches.get_subscription_count() and thrusts.get_subscription_count():
             while seen_ticks < clock["ticks"]:  # a burst for every /clock message
@@ -124,6 +138,14 @@ def main() -> int:
     if controller.poll() is None:
         controller.kill()
     out, _ = controller.communicate()
+    again = ""
+    if restarted is not None:
+        restarted.send_signal(signal.SIGINT)
+        try:
+            again, _ = restarted.communicate(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            restarted.kill()
+            again, _ = restarted.communicate()
     ctl_log.seek(0)
     err = ctl_log.read()
     node.destroy_node()
@@ -135,6 +157,9 @@ def main() -> int:
         "controller": out.strip().splitlines()[-1] if out.strip() else "",
         "controller_stderr": err[-2000:],
         "killed_at_ns": killed_at,
+        "restarted_at_ns": restarted_at,
+        "restarted_code": None if restarted is None else restarted.returncode,
+        "restarted": again.strip().splitlines()[-1] if again.strip() else "",
         "garbage": sent,
         "garbage_series": series,
     }

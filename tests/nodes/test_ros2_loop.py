@@ -6,13 +6,15 @@ namespace (tests/nodes/ros2_scenario.py under ``unshare -n``).
 
 The mission (the first two way-points, with the current) completes and ``hil check`` passes
 with the stack's spec; the controller killed mid-run gives zero thrust within the thrusters'
-watchdog and a mission/status that says why; a flood of garbage commands is dropped and
-counted by the bridge and the vehicle does not feel it.
+watchdog and a mission/status that says why, and started again (no ``hil arm``: these
+thrusters never disarm) it takes the mission on from the same way-point; a flood of garbage
+commands is dropped and counted by the bridge and the vehicle does not feel it.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -124,27 +126,78 @@ def test_a_ros2_controller_completes_the_first_way_points_under_warp(tmp_path):
     )
 
 
-def test_a_killed_ros2_controller_zeroes_thrust_within_the_watchdog_and_says_why(tmp_path):
-    result = run(tmp_path, "--kill-at", "20", duration=32, timeout=140)
-    assert result["killed_at_ns"] is not None, result
+def test_a_killed_ros2_controller_zeroes_thrust_says_why_and_a_restarted_one_goes_on(tmp_path):
+    """Killed: zero thrust within the watchdog, failsafe on mission/status with the reason.
+    Restarted: the mission goes on from the same way-point with no ``hil arm``, since the
+    emulated thrusters of this stack stay armed through the watchdog (the watchdog zeroes
+    thrust, it does not disarm); the new controller's thrust speeds the vehicle up again and
+    it closes in on the active way-point."""
+    result = run(tmp_path, "--kill-at", "10", "--restart-at", "15", duration=40, timeout=140)
+    assert result["killed_at_ns"] is not None and result["restarted_at_ns"] is not None, result
     rec = read_mcap(result["record"])
-    last_cmd = max(stamp(m) for m in rec.decoded("thrusters/cmd"))
-    killed = result["killed_at_ns"] * 1e-9
+    killed, restarted = result["killed_at_ns"] * 1e-9, result["restarted_at_ns"] * 1e-9
+    cmds = list(rec.decoded("thrusters/cmd"))
+    before = [m for m in cmds if stamp(m) < restarted]
+    assert sum(any(m["thrust"]) for m in before) > 50, "the first controller never commanded"
+    last_cmd = max(stamp(m) for m in before)
     assert last_cmd < killed + 0.5, (last_cmd, killed)  # nothing forwarded after the kill
+    # killed: the watchdog zeroes thrust, the mission is failsafe and says why
     bound = last_cmd + WATCHDOG_S + 2 * THRUSTERS_PERIOD_S
-    after = [m for m in rec.decoded("thrusters/state") if stamp(m) > bound]
+    thrust = list(rec.decoded("thrusters/state"))
+    after = [m for m in thrust if bound < stamp(m) < restarted]
     assert after and all(m["watchdog"] for m in after), "thrust not zeroed by the watchdog"
-    tripped = next(m for m in rec.decoded("bridge/status") if stamp(m) > last_cmd and m["watchdog"])
+    bridge = list(rec.decoded("bridge/status"))
+    tripped = next(m for m in bridge if stamp(m) > last_cmd and m["watchdog"])
     assert stamp(tripped) <= bound and tripped["command"] == [0.0, 0.0], tripped
-    late = [m for m in rec.decoded("mission/status") if stamp(m) > last_cmd + 1.0]
-    assert late and late[-1]["state"] == "failsafe", late[-1:]
+    # the thrust command is zero from then on (the applied thrust follows with the emulated
+    # thrusters' lag of 0.2 s)
+    held = [m for m in bridge if stamp(tripped) <= stamp(m) < restarted]
+    assert all(m["command"] == [0.0, 0.0] for m in held), held
+    mission = list(rec.decoded("mission/status"))
+    late = [m for m in mission if last_cmd + 1.5 < stamp(m) < restarted]
+    assert late and all(m["state"] == "failsafe" for m in late), late
     assert "controller: thrusters/cmd is stale" in late[-1]["reason"], late[-1]
-    silent = [m for m in rec.decoded("ros2/status") if stamp(m) > last_cmd + 1.0]
-    assert silent[-1]["state"] == "silent", silent[-1]
+    silent = [m for m in rec.decoded("ros2/status") if last_cmd + 1.0 < stamp(m) < restarted]
+    assert silent and silent[-1]["state"] == "silent", silent[-1:]
     assert "no command from ROS 2" in silent[-1]["reason"]
+    # restarted: commands flow again, the mission leaves failsafe (for the same way-point: the
+    # supervisor did not switch while in failsafe) and the thrust is not zero
+    active = ("running", "positioning")
+    resumed = next(m for m in mission if stamp(m) > restarted and m["state"] in active)
+    t_resumed = stamp(resumed)
+    assert resumed["reached"][: len(late[-1]["reached"])] == late[-1]["reached"], resumed
+    assert resumed["sigma"] >= late[-1]["sigma"], (late[-1], resumed)
+    assert mission[-1]["state"] in active, mission[-1]
+    again = json.loads(result["restarted"])
+    assert again["commands"] > 100 and again["done"] == "interrupted", again
+    moving = [m for m in thrust if stamp(m) > t_resumed and not m["watchdog"] and any(m["thrust"])]
+    assert len(moving) > 100, "no thrust after the restart"
+    assert list(rec.decoded("ros2/status"))[-1]["state"] == "commanding"
+    # no hil arm: these thrusters were armed all along (the watchdog never disarms)
+    assert {m["state"] for m in bridge} == {"armed"}, {m["state"] for m in bridge}
+    # progress, on the true state: in failsafe the surge speed through the water only decays
+    # (drag; the current moves the vehicle over ground, not through the water), so a rise of
+    # u_r after the restart is the new controller's thrust; and the vehicle closes in on the
+    # active way-point
+    truth = list(rec.decoded("truth/state"))
+    at_resume = next(m for m in truth if stamp(m) >= t_resumed)
+    later = [m for m in truth if stamp(m) > t_resumed]
+    gained = max(m["u_r"] for m in later) - at_resume["u_r"]
+    assert gained > 0.08, (at_resume, max(later, key=lambda m: m["u_r"]))
+    goal = list(rec.decoded("mission/target"))[-1]["p_sigma"]
+    assert goal == [30.0, 0.0], goal  # stack(): the last way-point
+
+    def distance(m: dict) -> float:
+        return math.hypot(m["x"] - goal[0], m["y"] - goal[1])
+
+    closed = distance(at_resume) - distance(later[-1])
+    assert closed > 2.0, (at_resume, later[-1])
     print(
         f"last command {last_cmd - killed:+.3f} s from the kill; watchdog at "
-        f"{stamp(tripped) - last_cmd:.3f} s; mission/status: {late[-1]['reason']!r}"
+        f"{stamp(tripped) - last_cmd:.3f} s; mission/status: {late[-1]['reason']!r}; "
+        f"restarted at {restarted - killed:.1f} s after the kill, running again "
+        f"{t_resumed - restarted:.1f} s later; u_r +{gained:.2f} m/s, {closed:.1f} m closed in "
+        f"{stamp(later[-1]) - t_resumed:.1f} s"
     )
 
 
