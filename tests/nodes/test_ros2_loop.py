@@ -40,8 +40,11 @@ THRUSTERS_PERIOD_S = 0.02
 
 SPEC = """\
 # The ros2_waypoints spec with room for the shared 2-core host, which now and then stalls a
-# whole real-time stack at warp {warp} for a few ticks (gaps and latency of every topic at once);
-# the mission's bounds stay as shipped.
+# whole real-time stack at warp {warp} for a few ticks (gaps and latency of every topic at once:
+# gaps of 8-20 periods of the 50 Hz plant topics at a load of 5-9, with or without the garbage
+# flood); the mission's bounds stay as shipped. The latency p99 of ros2/status (1 Hz, about 64
+# messages in a run) is its first message's: the bridge opens its DDS participant in its first
+# step, 1.0-1.9 s on this host, and that message leaves that late (p99 0.42-0.73 s measured)
 extends: {spec}
 topics:
   "*": {{rate_ratio: {{min: 0.9, max: 1.1}}, longest_gap_periods: {{max: 40.0}},
@@ -242,4 +245,16 @@ def test_a_flood_of_garbage_commands_is_dropped_counted_and_not_felt(tmp_path):
     assert "ros2_first_points: complete" in result["up"], result["up"]
     failsafe = [m["reason"] for m in rec.decoded("mission/status") if m["state"] == "failsafe"]
     assert not [r for r in failsafe if "controller" in r or "thrusters/cmd" in r], failsafe
-    print(f"garbage sent {sent}, dropped {final['dropped']}, forwarded {final['forwarded']}")
+    # and the vehicle does not feel it: the whole hil check with the stack's spec (every ball
+    # in order, the final distance, the watchdog's time, every topic's rate, gaps and latency)
+    verdict = check(tmp_path, result["record"])
+    assert verdict["code"] == 0, verdict["failures"]
+    assert verdict["spec"] == str(tmp_path / "spec.yaml")
+    figures = verdict["figures"]
+    print(
+        f"garbage sent {sent}, dropped {final['dropped']}, forwarded {final['forwarded']}; "
+        f"final distance {figures['supervisor']['final_distance']:.2f} m, watchdog "
+        f"{figures['supervisor']['watchdog_time_s']:.2f} s, failsafe events "
+        f"{figures['supervisor']['failsafe_events']}, thrusters/cmd latency p99 "
+        f"{figures['topics']['thrusters/cmd']['latency_p99_s']} s"
+    )
