@@ -166,7 +166,8 @@ def test_a_killed_ros2_controller_zeroes_thrust_says_why_and_a_restarted_one_goe
     # restarted: commands flow again, the mission leaves failsafe (for the same way-point: the
     # supervisor did not switch while in failsafe) and the thrust is not zero
     active = ("running", "positioning")
-    resumed = next(m for m in mission if stamp(m) > restarted and m["state"] in active)
+    resumed = next((m for m in mission if stamp(m) > restarted and m["state"] in active), None)
+    assert resumed is not None, f"still {mission[-1]['state']} after the restart: {mission[-1]}"
     t_resumed = stamp(resumed)
     assert resumed["reached"][: len(late[-1]["reached"])] == late[-1]["reached"], resumed
     assert resumed["sigma"] >= late[-1]["sigma"], (late[-1], resumed)
