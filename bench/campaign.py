@@ -34,21 +34,13 @@ from _common import ROOT, emit, median, parser, say, table
 
 from runtime.campaign import spec as spec_mod
 from runtime.campaign.command import jobs_of
+from runtime.campaign.results import PHASES as RUN_PHASES
 from runtime.campaign.run import Job, execute
 from runtime.cli import find_config
 
 HIL = [sys.executable, "-m", "runtime.cli"]
-PHASES = [
-    ("dispatch_s", "dispatch"),
-    ("load_s", "load stack"),
-    ("build_s", "build nodes"),
-    ("stepping_s", "stepping"),
-    ("recorder_s", "of it recording"),
-    ("finish_s", "close recording"),
-    ("judging_s", "judging"),
-    ("row_s", "write row"),
-]
-"""The phases of a run in a worker (its row's ``timing``), in order."""
+PHASES = list(RUN_PHASES.items())
+"""The phases of a run in a worker, in order, with their names."""
 
 
 def campaign_file(folder: Path, name: str) -> Path:
@@ -130,11 +122,8 @@ def timed_campaign(path: Path, out: Path, argv: list[str]) -> dict[str, Any]:
         raise SystemExit(f"hil campaign failed ({done.returncode}): {done.stderr[-2000:]}")
     with open(out / "results.csv") as stream:
         rows = list(csv.DictReader(stream))
-    timings = [json.loads((out / "runs" / f"{r['id']}.json").read_text())["row"] for r in rows]
-    phases = {
-        key: median(t.get("timing", {}).get(key, float("nan")) for t in timings)
-        for key, _ in PHASES
-    }
+    timings = json.loads((out / "timing.json").read_text()).values()
+    phases = {key: median(t.get(key, float("nan")) for t in timings) for key, _ in PHASES}
     hosts = sorted({r["host"] for r in rows})
     return {"runs": len(rows), "wall_s": wall, "phases": phases, "hosts": hosts}
 

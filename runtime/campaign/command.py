@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import sys
@@ -51,7 +52,7 @@ def run_campaign(
 
     from runtime.campaign import spec as spec_mod
     from runtime.campaign.execute import Progress, check_workers, run_all
-    from runtime.campaign.results import complete_rows, write_csv, write_report
+    from runtime.campaign.results import complete_rows, warm_up, write_csv, write_report
     from runtime.campaign.run import finished_row
     from runtime.scenarios import find_config
 
@@ -90,6 +91,7 @@ def run_campaign(
             events.append(text)
 
     finished = True
+    plotting = warm_up()
     try:
         if todo:
             finished = run_all(todo, campaign.time_limit, workers, address, on_row, say)
@@ -100,6 +102,9 @@ def run_campaign(
         table = complete_rows(campaign, rows)
         note = "" if finished else "; interrupted, `--resume` runs the rest"
         write_csv(out / "results.csv", campaign, table)
+        timing = {r["id"]: r["timing"] for r in table if r.get("timing")}
+        (out / "timing.json").write_text(json.dumps(timing, indent=1))
+        plotting.join()
         write_report(out, campaign, table, {j.id: j for j in jobs}, note, events)
     passed = sum(r["result"] == "pass" for r in table)
     errors = sum(r["result"] == "error" for r in table)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -93,14 +94,31 @@ def _label(value: Any) -> str:
     return text if len(text) <= 16 else text[:14] + "…"
 
 
-def _plots(folder: Path, campaign: Campaign, rows: Sequence[Row]) -> list[str]:
-    """The heat map and the histogram as PNG files (none without matplotlib)."""
+def import_plotting() -> Any:
+    """matplotlib's pyplot on the Agg backend, or None without matplotlib. Its import takes
+    a second or two, so a campaign starts it in a thread while the runs go (``warm_up``)."""
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
+        return None
+    return plt
+
+
+def warm_up() -> threading.Thread:
+    """``import_plotting`` in a thread of its own, started; the report's drawing then waits
+    only for what is left of it."""
+    thread = threading.Thread(target=import_plotting, name="import-matplotlib", daemon=True)
+    thread.start()
+    return thread
+
+
+def _plots(folder: Path, campaign: Campaign, rows: Sequence[Row]) -> list[str]:
+    """The heat map and the histogram as PNG files (none without matplotlib)."""
+    plt = import_plotting()
+    if plt is None:
         return []
     written: list[str] = []
     if campaign.heatmap and rows:
@@ -145,6 +163,29 @@ def _severity(row: Row, by: str | None) -> tuple[int, float]:
     return (rank, -value if isinstance(value, int | float) else 0.0)
 
 
+PHASES = {
+    "dispatch_s": "dispatch",
+    "load_s": "loading",
+    "build_s": "building the nodes",
+    "stepping_s": "stepping",
+    "recorder_s": "of it recording",
+    "finish_s": "closing the recording",
+    "judging_s": "judging",
+    "row_s": "writing the row",
+}
+"""A run's phases (its row's ``timing``, runtime/campaign/run.py ``execute``), in order."""
+
+
+def time_spent(rows: Sequence[Row]) -> str:
+    """The median of each phase of the runs' ``timing``, as a phrase ("" when none has one)."""
+    parts = []
+    for key, name in PHASES.items():
+        values = sorted(r["timing"][key] for r in rows if key in (r.get("timing") or {}))
+        if values:
+            parts.append(f"{name} {values[len(values) // 2]:.3g} s")
+    return ", ".join(parts)
+
+
 def write_report(
     folder: Path,
     campaign: Campaign,
@@ -169,6 +210,9 @@ def write_report(
         + (", ".join(f"`{k}={json.dumps(v)}`" for k, v in campaign.fixed.items()) or "none"),
         "",
     ]  # fmt: skip
+    spent = time_spent(rows)
+    if spent:
+        lines += [f"Median time per run: {spent} (each run's in timing.json).", ""]
     hosts = sorted({str(r["host"]) for r in rows if r.get("host")})
     if hosts:
         lines += ["Hosts: " + ", ".join(f"`{h}`" for h in hosts), ""]
