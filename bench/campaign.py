@@ -96,7 +96,7 @@ def timed_xargs(campaign: spec_mod.Campaign, out: Path, workers: int) -> dict[st
         ["xargs", "-P", str(workers), "-d", "\n", "-n", "1", "sh", "-c"],
         input="\n".join(lines),
         text=True,
-        check=True,
+        check=False,  # hil check exits 1 for a run that fails a bound: xargs then says 123
         cwd=ROOT,
     )
     wall = time.monotonic() - start
@@ -198,6 +198,7 @@ def cluster_runs_per_min(name: str, folder: Path) -> dict[str, Any]:
     sys.path.insert(0, str(ROOT / "tests"))
     from netns_kit import make_pair, remove
 
+    folder.mkdir(parents=True, exist_ok=True)
     pid = os.getpid()
     a, b = f"hilba{pid}", f"hilbb{pid}"
     ray = str(Path(sys.executable).with_name("ray"))

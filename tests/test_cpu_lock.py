@@ -35,7 +35,8 @@ TESTS = textwrap.dedent(
 
 
 def spans(tmp_path: Path, first: str, second: str) -> dict[str, tuple[float, float]]:
-    """Run two marked tests on two workers (one each) and return when each held its body."""
+    """Run two marked tests on two workers (one each) and return when each held its body; on a
+    lock of their own (their TMPDIR), so they do not wait for this suite's timing tests."""
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
     for name in ("test_a.py", "test_b.py"):
         (tmp_path / name).write_text(TESTS.format(first=first, second=second))
@@ -45,7 +46,7 @@ def spans(tmp_path: Path, first: str, second: str) -> dict[str, tuple[float, flo
     run = subprocess.run(
         [*argv, str(tmp_path)],
         cwd=tmp_path,
-        env={"SPANS": str(record), "PATH": "/usr/bin:/bin"},
+        env={"SPANS": str(record), "PATH": "/usr/bin:/bin", "TMPDIR": str(tmp_path)},
         capture_output=True,
         text=True,
         timeout=120,

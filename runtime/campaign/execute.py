@@ -20,18 +20,14 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterable
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any, TextIO
 
-from runtime.campaign.run import Job, error_row, execute, finished_row, job_data
+from runtime.campaign.run import PROJECT_ROOT, Job, error_row, execute, finished_row, job_data
 from runtime.config import ConfigError
 from runtime.progress import ProgressLine
 
 Row = dict[str, Any]
 OnRow = Callable[[Row], None]
-
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-"""The folder holding runtime/ and nodes/: on the workers' import path."""
 
 POLL_S = 0.5
 """How often the driver looks at the runs in flight for results and overruns [s]."""

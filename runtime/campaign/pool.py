@@ -24,7 +24,14 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from runtime.campaign.run import Job, error_row, execute, finished_row, job_data
+from runtime.campaign.run import (
+    PROJECT_ROOT,
+    Job,
+    error_row,
+    execute,
+    finished_row,
+    job_data,
+)
 
 Row = dict[str, Any]
 
@@ -120,8 +127,6 @@ def run_on_pool(
 ) -> bool:
     """Every job on ``workers`` worker processes, one run each at a time; False if interrupted
     (the runs in flight killed, those that finished as it came kept)."""
-    from runtime.campaign.execute import PROJECT_ROOT
-
     pending = deque(jobs)
     if not pending:
         return True

@@ -22,6 +22,9 @@ from typing import Any, TextIO
 
 from runtime.executors import RunResult
 
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+"""The folder holding runtime/ and nodes/: on the workers' import path."""
+
 PASS, FAIL, ERROR = "pass", "fail", "error"
 """A run's result: every bound held, a bound failed, or the run did not finish (the reason)."""
 
