@@ -218,10 +218,11 @@ def pids_in_flight(runs: Path) -> dict[str, int]:
 
 
 def test_resume_after_an_interrupt_runs_only_what_is_missing(ray_address, tmp_path, capfd):
+    path = variant(tmp_path, duration=120)  # runs long enough to be in flight at the interrupt
     out = tmp_path / "out"
     runs = out / "runs"
     proc = subprocess.Popen(
-        [*hil_argv(), "campaign", str(SMOKE), "--out", str(out), "--address", ray_address],
+        [*hil_argv(), "campaign", str(path), "--out", str(out), "--address", ray_address],
         cwd=tmp_path,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -245,7 +246,7 @@ def test_resume_after_an_interrupt_runs_only_what_is_missing(ray_address, tmp_pa
     kept = read_rows(out)
     assert 0 < len(before) < 4 and len(kept) == len(before)
     capfd.readouterr()
-    assert run_campaign(SMOKE, out, workers=2, resume=True) == 0
+    assert run_campaign(path, out, workers=2, resume=True) == 0
     err = capfd.readouterr().err
     assert f"resume: {len(before)} runs already complete, {4 - len(before)} to run" in err
     after = {p.stem: p.stat().st_mtime_ns for p in runs.glob("*.json")}
