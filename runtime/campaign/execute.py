@@ -2,13 +2,13 @@
 each at a time, runtime/campaign/pool.py) or, with one worker, one run after another in this
 process; on a Ray cluster joined with an address, one Ray task per run. A run that raises,
 overruns its time limit or whose worker dies is an error row with the reason; the campaign goes
-on. On Ray, a run whose host is lost (its node died) is run again elsewhere, once, and the
-report says so. Ctrl-C stops what is in flight and keeps what finished: the runs in flight on
-this host are killed and the Ray session's end ends the others; they are not cancelled through
-Ray, whose task manager can abort the command when a task's reply races its cancel ("Tried to
-complete task that was not pending", Ray 2.61). A Ray session that the caller holds goes on, so
-there each task is cancelled. A run over its time limit is killed the same way when it runs on
-this host, else cancelled.
+on. On Ray, a run whose worker or host is lost (its node died) is run again elsewhere, at most
+twice (``RERUNS``), and the report says so. Ctrl-C stops what is in flight and keeps what
+finished: the runs in flight on this host are killed and the Ray session's end ends the
+others; they are not cancelled through Ray, whose task manager can abort the command when a
+task's reply races its cancel ("Tried to complete task that was not pending", Ray 2.61). A Ray
+session that the caller holds goes on, so there each task is cancelled. A run over its time
+limit is killed the same way when it runs on this host, else cancelled.
 """
 
 from __future__ import annotations

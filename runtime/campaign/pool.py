@@ -122,6 +122,20 @@ class Worker:
                 pass
 
 
+def _handed(worker: Worker, pending: deque[Job], time_limit: float) -> bool:
+    """Hand the next of ``pending`` to ``worker``; False (the job put back, the worker killed)
+    when its pipe is broken: it died while it had nothing to do."""
+    job = pending.popleft()
+    try:
+        worker.give(job, time_limit)
+    except OSError:
+        worker.job = None
+        pending.appendleft(job)
+        worker.kill()
+        return False
+    return True
+
+
 def run_on_pool(
     jobs: Iterable[Job], time_limit: float, workers: int, on_row: Callable[[Row], None]
 ) -> bool:
@@ -135,13 +149,14 @@ def run_on_pool(
     pool: list[Worker] = []
     try:
         while pending or any(w.job is not None for w in pool):
-            for worker in pool:
-                if worker.job is None and pending:
-                    worker.give(pending.popleft(), time_limit)
+            for worker in list(pool):
+                if worker.job is None and pending and not _handed(worker, pending, time_limit):
+                    pool.remove(worker)  # it died idle: a fresh one takes its place below
             while pending and len(pool) < workers:
                 started += 1
                 pool.append(Worker(started, log_dir, PROJECT_ROOT))
-                pool[-1].give(pending.popleft(), time_limit)
+                if not _handed(pool[-1], pending, time_limit):
+                    raise OSError(f"a campaign worker died at its start: see {pool[-1].log}")
             busy = [w for w in pool if w.job is not None]
             ready, _, _ = select.select([w.replies for w in busy], [], [], POLL_S)
             now = time.monotonic()
