@@ -19,7 +19,7 @@ import hashlib
 import json
 import math
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,7 +111,6 @@ class _Validator:
         self.registry = Registry()
         self.registry.types.clear()
         self.broken: dict[str, str] = {}
-        self.checks: dict[str, Callable[[bytes], Reject | None]] = {}
 
     def add(self, schema: Schema) -> None:
         if schema.encoding != "jsonschema":
@@ -127,10 +126,7 @@ class _Validator:
             return Reject("no-schema", "channel has no schema")
         if type_name in self.broken:
             return Reject("bad-schema", self.broken[type_name])
-        check = self.checks.get(type_name)
-        if check is None:
-            check = self.checks[type_name] = self.registry.validator(type_name)
-        return check(data)
+        return self.registry.validator(type_name)(data)
 
 
 def read_run(path: Path, validate: bool = True) -> RunLog:

@@ -244,14 +244,15 @@ def simulate(args: argparse.Namespace, summaries: bool = True) -> RunResult:
     try:
         result = inprocess.run(stack, duration, recorder, epoch, progress, every)
     finally:
+        closing = time.perf_counter()
         if recorder is not None:
             recorder.finish()
-    timing = {"load_s": loaded - begin, **result.details.get("timing", {})}
-    timing["finish_s"] = (
-        time.perf_counter() - loaded - sum(result.details.get("timing", {}).values())
-    )
-    timing["recorder_s"] = getattr(recorder, "busy_s", None)
-    result.details["timing"] = timing
+    result.details["timing"] = {
+        "load_s": loaded - begin,
+        **result.details.get("timing", {}),
+        "finish_s": time.perf_counter() - closing,
+        "recorder_s": recorder.busy_s if recorder is not None else None,
+    }
     if not args.quiet:
         line.close(result.t_end, f"t = {result.t_end:8.1f} / {duration:g} s")
     if isinstance(recorder, SplitLog):

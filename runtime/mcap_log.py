@@ -134,20 +134,20 @@ def read_messages(path: Path, topics: Collection[str] | None = None) -> Iterator
 def _read_file(path: Path, topics: Collection[str] | None) -> Iterator[Recorded]:
     """``read_messages`` of one file."""
     want = None if topics is None else set(topics)
-    channels: dict[int, tuple[str, str] | None] = {}
-    """Channel id -> (topic, type) of a wanted channel, None for the others."""
-    for record in scan(path):
+    channels: dict[int, tuple[str, str]] = {}
+    """Channel id -> (topic, type) of a wanted channel."""
+    unwanted: set[int] = set()
+    """The other channels: ``scan`` passes their messages over."""
+    for record in scan(path, unwanted):
         if record.__class__ is Scanned:
             channel_id, sequence, log_time, publish_time, data = record
-            found = channels.get(channel_id)
-            if found is not None:
-                topic, type_name = found
-                yield Recorded(topic, sequence, log_time, publish_time, data, type_name)
+            topic, type_name = channels[channel_id]
+            yield Recorded(topic, sequence, log_time, publish_time, data, type_name)
         elif isinstance(record, Channel):
-            wanted = want is None or record.topic in want
-            channels[record.id] = (
-                (record.topic, record.metadata.get("type", "")) if wanted else None
-            )
+            if want is None or record.topic in want:
+                channels[record.id] = (record.topic, record.metadata.get("type", ""))
+            else:
+                unwanted.add(record.id)
 
 
 class Scanned(NamedTuple):
@@ -160,13 +160,17 @@ class Scanned(NamedTuple):
     data: bytes
 
 
-def scan(path: Path) -> Iterator[Scanned | Channel | Schema | Metadata]:
+def scan(
+    path: Path, skip: Collection[int] = frozenset()
+) -> Iterator[Scanned | Channel | Schema | Metadata]:
     """The schemas, channels, messages and metadata of one MCAP file in file order, chunks
     opened in place: mcap's record classes read the schemas, channels, chunks and metadata and
     chunks are decompressed as mcap does, but a chunk's messages are split with one ``struct``
     call each and the indexes and summary are skipped, not parsed. Several times faster than
     mcap's ``StreamReader``; a file cut short yields what it holds, then raises (``EndOfFile``,
-    a ``McapError``; a record that does not parse, ``ValueError``)."""
+    a ``McapError``; a record that does not parse, ``ValueError``). The messages of the
+    channels in ``skip`` are passed over (a set the caller may add to as channels come, since
+    a channel comes before its messages)."""
     with open(path, "rb") as stream:
         if stream.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
             raise InvalidMagic(0)
@@ -189,10 +193,12 @@ def scan(path: Path) -> Iterator[Scanned | Channel | Schema | Metadata]:
                 if opcode == Opcode.CHUNK:
                     chunk = Chunk.read(ReadDataStream(BytesIO(body)))
                     yield from _chunk_records(
-                        get_chunk_data_stream(chunk)[0].read(chunk.uncompressed_size)
+                        get_chunk_data_stream(chunk)[0].read(chunk.uncompressed_size), skip
                     )
                 elif opcode == Opcode.MESSAGE:
-                    yield Scanned(*_MESSAGE_FIELDS.unpack_from(body), body[22:])
+                    fields = _MESSAGE_FIELDS.unpack_from(body)
+                    if fields[0] not in skip:
+                        yield Scanned(*fields, body[22:])
                 else:
                     yield _PARSED[opcode].read(ReadDataStream(BytesIO(body)))
         except struct.error as error:
@@ -213,7 +219,7 @@ _MESSAGE_FIELDS = struct.Struct("<HIQQ")
 """A Message record's fields before its data: channel, sequence, log and publish time."""
 
 
-def _chunk_records(data: bytes) -> Iterator[Scanned | Channel | Schema]:
+def _chunk_records(data: bytes, skip: Collection[int]) -> Iterator[Scanned | Channel | Schema]:
     """The records of one chunk's decompressed data (``scan``)."""
     head, record_head = _MESSAGE.unpack_from, _RECORD.unpack_from
     pos, end = 0, len(data)
@@ -221,8 +227,9 @@ def _chunk_records(data: bytes) -> Iterator[Scanned | Channel | Schema]:
         opcode, length = record_head(data, pos)
         if opcode == Opcode.MESSAGE:
             _, _, channel_id, sequence, log_time, publish_time = head(data, pos)
-            payload = data[pos + 31 : pos + 9 + length]
-            yield Scanned(channel_id, sequence, log_time, publish_time, payload)
+            if channel_id not in skip:
+                payload = data[pos + 31 : pos + 9 + length]
+                yield Scanned(channel_id, sequence, log_time, publish_time, payload)
         elif opcode in _PARSED:
             body = ReadDataStream(BytesIO(data[pos + 9 : pos + 9 + length]))
             yield _PARSED[opcode].read(body)
@@ -236,6 +243,9 @@ class RunLog:
     in a child. Both track seq gaps per publisher (one publisher per topic)."""
 
     _last_seq: dict[str, int]
+    busy_s: float | None = None
+    """Wall time this process spent writing and finishing the file [s], where it is measured
+    (``McapLog``); None where the writing is elsewhere."""
 
     def write_many(self, messages: Iterable[Record]) -> None:
         raise NotImplementedError

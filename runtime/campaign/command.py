@@ -87,14 +87,16 @@ def run_campaign(
 
     def say(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
-        if not text.startswith("running "):
-            events.append(text)
+
+    def note(text: str) -> None:
+        say(text)
+        events.append(text)
 
     finished = True
     plotting = warm_up()
     try:
         if todo:
-            finished = run_all(todo, campaign.time_limit, workers, address, on_row, say)
+            finished = run_all(todo, campaign.time_limit, workers, address, on_row, say, note)
     except KeyboardInterrupt:
         finished = False
     finally:

@@ -162,10 +162,10 @@ def run_on_ray(
     workers: int,
     address: str | None,
     on_row: OnRow,
-    say: Callable[[str], None] = print,
+    note: Callable[[str], None] = print,
 ) -> bool:
     """Every job as a Ray task, at most one per slot in flight; False if interrupted. A run
-    whose worker or host died is submitted again (``RERUNS``), said through ``say``."""
+    whose worker or host died is submitted again (``RERUNS``), said through ``note``."""
     import ray
 
     owned = not ray.is_initialized()
@@ -197,7 +197,7 @@ def run_on_ray(
                         )
                         lost[job.id] = lost.get(job.id, 0) + died
                         if died and lost[job.id] <= RERUNS:
-                            say(f"{job.id}: its Ray worker or host died ({type(error).__name__}); "
+                            note(f"{job.id}: its Ray worker or host died ({type(error).__name__}); "
                                 "running it again")  # fmt: skip
                             pending.appendleft(job)
                             continue
@@ -315,13 +315,15 @@ def run_all(
     address: str | None,
     on_row: OnRow,
     say: Callable[[str], None],
+    note: Callable[[str], None],
 ) -> bool:
     """On the Ray cluster at ``address``; else on a pool of ``workers`` processes here, or,
-    with one worker, in this process."""
+    with one worker, in this process. ``say`` is told where they run, ``note`` what happened
+    on the way (a run's host lost), which the report repeats."""
     check_workers(workers, address)
     if address:
         say(f"running {len(jobs)} runs on the Ray cluster at {address}")
-        return run_on_ray(jobs, time_limit, workers, address, on_row, say)
+        return run_on_ray(jobs, time_limit, workers, address, on_row, note)
     if workers > 1:
         from runtime.campaign.pool import run_on_pool
 

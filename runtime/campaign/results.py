@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import statistics
 import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -180,9 +181,9 @@ def time_spent(rows: Sequence[Row]) -> str:
     """The median of each phase of the runs' ``timing``, as a phrase ("" when none has one)."""
     parts = []
     for key, name in PHASES.items():
-        values = sorted(r["timing"][key] for r in rows if key in (r.get("timing") or {}))
+        values = [r["timing"][key] for r in rows if key in (r.get("timing") or {})]
         if values:
-            parts.append(f"{name} {values[len(values) // 2]:.3g} s")
+            parts.append(f"{name} {statistics.median(values):.3g} s")
     return ", ".join(parts)
 
 
