@@ -1,15 +1,17 @@
 """Soak: the way-point stack in real time for a long run (``--duration``, 300 s by default;
 3600 for the hour), recorded, with every process sampled while it runs.
 
-    python bench/soak.py [--duration 300] [--window 60] [--sample 5] [--profile DIR] [--json]
+    python bench/soak.py [--duration 300] [--window 60] [--sample 5] [--priority N]
+                         [--profile DIR] [--json]
 
 Every ``--sample`` seconds: per process (orchestrator, recorder, each node group) the resident
 set (VmRSS), open file descriptors and threads, from /proc; and the recorder's queue (messages
 waiting for its writer, which it reports on its acknowledgement key every 5 s). After the run,
 from the MCAP file: seq gaps over every topic, the nodes' period jitter per ``--window`` (the
-median over the window's 1 s ``stats/<node>`` p99 figures, worst node), and the file's size per
-hour. Targets: RSS growth under 5 % after the first minute, zero seq gaps, the jitter of the
-last window within 20 % of the first's.
+median over the window's 1 s ``stats/<node>`` p99 figures, worst node) beside what else the
+machine did in the window (CPU stolen by the hypervisor, CPU of processes outside the run), and
+the file's size per hour. Targets: RSS growth under 5 % after the first minute, zero seq gaps,
+the jitter of the last window within 20 % of the first's.
 
 The mission's ``timeout`` is set past ``--duration`` so that the run lasts the whole duration.
 ``--profile DIR`` runs every child under cProfile (``DIR/<process>.prof``).
@@ -26,7 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from _common import (
+    CLK_TCK,
     _label,
+    _proc_stat,
     emit,
     free_port,
     load_text,
@@ -57,6 +61,13 @@ def _status(pid: int) -> dict[str, int]:
     return out
 
 
+def _machine_cpu() -> tuple[float, float]:
+    """The machine's busy CPU (all but idle, iowait and steal) and stolen CPU since boot [s]."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    user, nice, system, _idle, _iowait, irq, softirq, steal = fields
+    return (user + nice + system + irq + softirq) / CLK_TCK, steal / CLK_TCK
+
+
 def _tree(root: int) -> list[int]:
     """``root`` and every process under it."""
     kids: dict[int, list[int]] = {}
@@ -76,28 +87,101 @@ def _tree(root: int) -> list[int]:
     return out
 
 
+class Series:
+    """One process's samples, kept as running figures so that the bench's own process (the
+    orchestrator's) does not grow with the run: RSS after the first minute and now, open files
+    and threads (min, max), and RSS at the end of every minute."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.first: tuple[float, int] | None = None
+        self.warm: tuple[float, int] | None = None
+        self.last = (0.0, 0)
+        self.files = self.threads = (0, 0)
+        self.files_end = 0
+        self.per_minute: dict[int, int] = {}
+
+    def add(self, t: float, since_start: float, rss_kb: int, files: int, threads: int) -> None:
+        if self.first is None:
+            self.first, self.files, self.threads = (t, rss_kb), (files, files), (threads, threads)
+        if self.warm is None and since_start >= WARM_S:
+            self.warm = (t, rss_kb)
+        self.last, self.files_end = (t, rss_kb), files
+        self.files = (min(self.files[0], files), max(self.files[1], files))
+        self.threads = (min(self.threads[0], threads), max(self.threads[1], threads))
+        self.per_minute[int(since_start // 60)] = rss_kb
+
+    def row(self) -> dict[str, Any]:
+        """RSS after the first minute and at the end, growth, files and threads."""
+        first = self.warm or self.first or self.last
+        span_h = max(1e-9, (self.last[0] - first[0]) / 3600)
+        growth = (self.last[1] - first[1]) / max(1, first[1])
+        return {
+            "process": self.name,
+            "rss_warm_mb": first[1] / 1024,
+            "rss_end_mb": self.last[1] / 1024,
+            "rss_growth_pct": 100 * growth,
+            "rss_growth_pct_per_h": 100 * growth / span_h,
+            "files_min": self.files[0],
+            "files_max": self.files[1],
+            "files_end": self.files_end,
+            "threads_min": self.threads[0],
+            "threads_max": self.threads[1],
+            "rss_mb_per_minute": [round(kb / 1024, 2) for _, kb in sorted(self.per_minute.items())],
+        }
+
+
 class Sampler:
     """Samples every process of the run (RSS, open files, threads) every ``period`` s."""
 
     def __init__(self, root: int, period: float) -> None:
         self.root, self.period = root, period
-        self.samples: list[dict[str, Any]] = []
-        self.queue: list[tuple[float, int]] = []
+        self.series: dict[int, Series] = {}
+        self.queue_max = -1
+        self.queue_last: int | None = None
+        self.queue_reports = 0
+        self.host: list[tuple[float, float, float, float]] = []
+        """(s since the start, the machine's busy and stolen CPU [s], the run's CPU [s]) at
+        every sample once the run started: what else the machine did in each window."""
         self.t0 = time.monotonic()
+        self.t_start: float | None = None
+        """When the run started [s after t0]: RSS growth counts from a minute after it."""
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="soak-sampler", daemon=True)
 
     def _loop(self) -> None:
         while not self._stop.wait(self.period):
             t = time.monotonic() - self.t0
+            since_start = t - (self.t_start if self.t_start is not None else t)
+            busy, stolen = _machine_cpu()
+            run_cpu = 0.0
             for pid in _tree(self.root):
-                name = "orchestrator" if pid == self.root else _label(pid)
                 try:
                     files = len(os.listdir(f"/proc/{pid}/fd"))
                 except OSError:
                     continue
-                self.samples.append({"t": t, "pid": pid, "name": name, "files": files,
-                                     **_status(pid)})  # fmt: skip
+                series = self.series.get(pid)
+                if series is None:
+                    name = "orchestrator" if pid == self.root else _label(pid)
+                    series = self.series[pid] = Series(name)
+                status = _status(pid)
+                series.add(t, since_start, status["rss_kb"], files, status["threads"])
+                run_cpu += (_proc_stat(pid) or (0, 0.0))[1]
+            if self.t_start is not None:
+                self.host.append((since_start, busy, stolen, run_cpu))
+
+    def host_load(self, start: float, end: float) -> dict[str, float | None]:
+        """Between ``start`` and ``end`` [s since the start]: CPU stolen by the hypervisor and
+        used by processes outside the run, in cores (2.0: both cores of this machine)."""
+        inside = [h for h in self.host if start <= h[0] <= end]
+        if len(inside) < 2:
+            return {"steal_cores": None, "other_cores": None}
+        (t0, busy0, steal0, run0), (t1, busy1, steal1, run1) = inside[0], inside[-1]
+        wall = max(1e-9, t1 - t0)
+        return {
+            "steal_cores": (steal1 - steal0) / wall,
+            "other_cores": max(0.0, (busy1 - busy0) - (run1 - run0)) / wall,
+        }
 
     def on_queue(self, sample: Any) -> None:
         try:
@@ -105,7 +189,9 @@ class Sampler:
         except ValueError:
             return
         if "queue" in report:
-            self.queue.append((time.monotonic() - self.t0, int(report["queue"])))
+            self.queue_last = int(report["queue"])
+            self.queue_max = max(self.queue_max, self.queue_last)
+            self.queue_reports += 1
 
     def start(self) -> Sampler:
         self._thread.start()
@@ -115,34 +201,14 @@ class Sampler:
         self._stop.set()
         self._thread.join(5)
 
-
-def processes(samples: list[dict[str, Any]], t_start: float) -> list[dict[str, Any]]:
-    """Per process: RSS after the first minute and at the end, growth, files and threads."""
-    rows = []
-    by_pid: dict[int, list[dict[str, Any]]] = {}
-    for s in samples:
-        by_pid.setdefault(s["pid"], []).append(s)
-    for series in by_pid.values():
-        name = series[0]["name"]
-        if name.startswith(("-m cProfile", "python")) and "hil" not in name:
-            continue
-        warm = [s for s in series if s["t"] - t_start >= WARM_S] or series
-        first, last = warm[0], series[-1]
-        span_h = max(1e-9, (last["t"] - first["t"]) / 3600)
-        growth = (last["rss_kb"] - first["rss_kb"]) / max(1, first["rss_kb"])
-        rows.append({
-            "process": name,
-            "rss_warm_mb": first["rss_kb"] / 1024,
-            "rss_end_mb": last["rss_kb"] / 1024,
-            "rss_growth_pct": 100 * growth,
-            "rss_growth_pct_per_h": 100 * growth / span_h,
-            "files_min": min(s["files"] for s in series),
-            "files_max": max(s["files"] for s in series),
-            "files_end": last["files"],
-            "threads_min": min(s["threads"] for s in series),
-            "threads_max": max(s["threads"] for s in series),
-        })  # fmt: skip
-    return sorted(rows, key=lambda r: r["process"])
+    def processes(self) -> list[dict[str, Any]]:
+        """A row per process of the run (not the helpers a profiled run starts)."""
+        rows = [
+            s.row()
+            for s in self.series.values()
+            if not (s.name.startswith(("-m cProfile", "python")) and "hil" not in s.name)
+        ]
+        return sorted(rows, key=lambda r: r["process"])
 
 
 def from_file(path: Path, window_s: float) -> dict[str, Any]:
@@ -179,7 +245,9 @@ def from_file(path: Path, window_s: float) -> dict[str, Any]:
     }
 
 
-def measure(duration: float, window: float, period: float, profile: Path | None) -> dict:
+def measure(
+    duration: float, window: float, period: float, profile: Path | None, priority: int | None
+) -> dict:
     folder = Path(tempfile.mkdtemp(prefix="soak-"))
     record = folder / "soak.mcap"
     port = free_port()
@@ -187,6 +255,8 @@ def measure(duration: float, window: float, period: float, profile: Path | None)
         "zenoh.listen": [f"tcp/127.0.0.1:{port}"],
         "nodes.supervisor.timeout": duration + 30,
     }
+    if priority is not None:
+        overrides["clock.priority"] = priority
     sampler = Sampler(os.getpid(), period).start()
     subs: list[Any] = []
 
@@ -195,7 +265,7 @@ def measure(duration: float, window: float, period: float, profile: Path | None)
 
         key = keys.ack(orchestrator.vehicle, "recorder")
         subs.append(orchestrator.session.declare_subscriber(key, sampler.on_queue))
-        sampler.t_start = time.monotonic() - sampler.t0  # type: ignore[attr-defined]
+        sampler.t_start = time.monotonic() - sampler.t0
 
     if profile is not None:
         profile.mkdir(parents=True, exist_ok=True)
@@ -207,16 +277,17 @@ def measure(duration: float, window: float, period: float, profile: Path | None)
                              record=record, before_loop=before_loop,
                              profile_dir=profile)  # fmt: skip
     sampler.stop()
-    t_start = getattr(sampler, "t_start", 0.0)
     recorded = from_file(record, window)
-    rows = processes(sampler.samples, t_start)
+    rows = sampler.processes()
     windows = recorded["windows"]
+    for w in windows:
+        w.update(sampler.host_load(w["from_s"], w["from_s"] + window))
     drift = windows[-1]["jitter_p99_ms"] / windows[0]["jitter_p99_ms"] - 1 if windows else None
-    queue = [q for _, q in sampler.queue]
     hours = max(1e-9, (recorded["duration_s"] or duration) / 3600)
     return {
         "config": CONFIG,
         "duration_s": duration,
+        "priority": priority,
         "exit": run["code"],
         "reason": run["reason"],
         "wall_s": run["total_wall_s"],
@@ -227,9 +298,9 @@ def measure(duration: float, window: float, period: float, profile: Path | None)
         "complete": recorded["complete"],
         "seq_gaps": recorded["seq_gaps"],
         "bytes_per_hour": recorded["bytes"] / hours,
-        "queue_max": max(queue, default=None),
-        "queue_last": queue[-1] if queue else None,
-        "queue_samples": len(queue),
+        "queue_max": sampler.queue_max if sampler.queue_reports else None,
+        "queue_last": sampler.queue_last,
+        "queue_samples": sampler.queue_reports,
         "processes": rows,
         "windows": windows,
         "window_s": window,
@@ -245,6 +316,7 @@ def measure(duration: float, window: float, period: float, profile: Path | None)
 def render(result: dict[str, Any]) -> str:
     head = (
         f"{result['config']} in real time for {result['duration_s']:g} s "
+        f"(clock.priority {'of the stack' if result['priority'] is None else result['priority']}) "
         f"(exit {result['exit']}: {result['reason']}; wall {result['wall_s']:.0f} s); load "
         f"before {result['load_before']}, end {result['load_end']}\n"
         f"recorded {result['messages']:,} messages, complete {result['complete']}, "
@@ -260,6 +332,7 @@ def render(result: dict[str, Any]) -> str:
     ], 2)  # fmt: skip
     wins = table(result["windows"], [
         ("from_s", "window from [s]"), ("jitter_p99_ms", "jitter p99 [ms]"), ("node", "worst node"),
+        ("steal_cores", "stolen [cores]"), ("other_cores", "others [cores]"),
     ], 3)  # fmt: skip
     drift = result["jitter_drift"]
     targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
@@ -276,9 +349,12 @@ def main() -> int:
     p.add_argument("--window", type=float, help="jitter window [s] (default: min(300, D/5))")
     p.add_argument("--sample", type=float, default=5.0, help="sampling period [s] (default 5)")
     p.add_argument("--profile", type=Path, metavar="DIR", help="cProfile every child into DIR")
+    p.add_argument(
+        "--priority", type=int, metavar="N", help="clock.priority N: nodes step under SCHED_FIFO"
+    )
     args = p.parse_args()
     window = args.window or min(300.0, args.duration / 5)
-    emit(args, measure(args.duration, window, args.sample, args.profile), render)
+    emit(args, measure(args.duration, window, args.sample, args.profile, args.priority), render)
     return 0
 
 

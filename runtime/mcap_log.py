@@ -31,10 +31,10 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from mcap.data_stream import ReadDataStream
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.exceptions import EndOfFile, InvalidMagic
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, MessageIndex, Metadata, Schema
+from mcap.records import Channel, Chunk, ChunkIndex, MessageIndex, Metadata, Schema
 from mcap.stream_reader import get_chunk_data_stream
 from mcap.writer import MCAP0_MAGIC, CompressionType, Writer
 
@@ -65,6 +65,35 @@ class _MessageIndex(MessageIndex):
         stream.write(
             struct.pack(f"<BQHI{len(flat)}Q", 0x07, 6 + size, self.channel_id, size, *flat)
         )
+
+
+class _PackedChunkIndex(NamedTuple):
+    """A chunk's index as the bytes of its ChunkIndex record: about 400 bytes for a stack's
+    thirty channels where mcap's object with its dict of offsets takes about 2.5 kB, and a
+    long run keeps one for every chunk (one a second) until the summary is written."""
+
+    message_end_time: int
+    record: bytes
+
+    def write(self, stream: RecordBuilder) -> None:
+        stream.write(self.record)
+
+
+class _PackedChunkIndexes(list):
+    """mcap's list of chunk indexes, each kept packed (``_PackedChunkIndex``)."""
+
+    def append(self, index: ChunkIndex) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        super().append(_PackedChunkIndex(index.message_end_time, builder.end()))
+
+
+def pack_chunk_indexes(writer: Writer) -> None:
+    """Have ``writer`` keep its chunk indexes packed: the same summary bytes (a test compares
+    the files), a fifth of the memory. Nothing changes where this mcap version keeps them
+    elsewhere."""
+    if getattr(writer, "_Writer__chunk_indices", None) == []:
+        writer._Writer__chunk_indices = _PackedChunkIndexes()  # type: ignore[attr-defined]
 
 
 def fast_add_message(writer: Writer) -> AddMessage:
@@ -399,6 +428,7 @@ class McapLog(RunLog):
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile=PROFILE, library="auv-hil")
         self._add_message = fast_add_message(self._writer)
+        pack_chunk_indexes(self._writer)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self.flush_period = flush_period

@@ -1,5 +1,5 @@
-"""runtime/mcap_log.py's message path: the same file bytes as mcap's own ``add_message``, and
-readable back with the mcap library."""
+"""runtime/mcap_log.py's message path and packed chunk indexes: the same file bytes as mcap's
+own ``add_message`` and index list, and readable back with the mcap library."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ def write(path, public: bool) -> None:
     log = McapLog(path, REGISTRY, "sirene", chunk_size=2048, flush_period=1e9)
     if public:
         log._add_message = log._writer.add_message
+        log._writer._Writer__chunk_indices = []
     for k in range(600):
         topic = ("nav/state", "sensors/gyro", "stats/vehicle")[k % 3]
         t = 1_000_000_000 + k * 20_000_000 - (5_000_000 if k == 300 else 0)
