@@ -36,6 +36,10 @@ class NetworkError(HilError):
     code = EXIT_NETWORK
 
 
+class NoClock(HilError, TimeoutError):
+    """No orchestrator answered for the run's clock: it is not running, or it gave up."""
+
+
 class UnreadableRun(HilError, ValueError):
     """The input is not an MCAP file at all (no magic, no header), or is missing."""
 

@@ -32,6 +32,7 @@ from runtime.codec import (
     unpack_attachment,
 )
 from runtime.config import Stack
+from runtime.errors import NoClock
 from runtime.node import NS
 
 log = logging.getLogger("hil.node")
@@ -45,7 +46,8 @@ at 50 Hz, over 20 minutes of a stalled process."""
 
 
 def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeout: float) -> dict:
-    """Ask the orchestrator for the clock (mode, epoch, warp); wait until it answers."""
+    """Ask the orchestrator for the clock (mode, epoch, warp); wait until it answers (NoClock
+    after ``timeout`` [s])."""
     deadline = time.monotonic() + timeout
     key = keys.clock(vehicle, "info")
     while time.monotonic() < deadline:
@@ -55,7 +57,10 @@ def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeou
                 if info.get("started") or not until_started:
                     return info
         time.sleep(INFO_POLL_S)
-    raise TimeoutError(f"no clock from the orchestrator on {key} within {timeout:g} s")
+    raise NoClock(
+        f"no clock from the orchestrator on {key} within {timeout:g} s: it is not running for "
+        f"vehicle {vehicle} on this router, or it gave up before the start"
+    )
 
 
 def wire_reader(topic: str, readers: list[Binding]) -> Callable[[zenoh.Sample], None]:

@@ -86,6 +86,24 @@ def test_no_router_anywhere_the_tools_look(run_file, tmp_path):
     assert not (tmp_path / "r.mcap").exists()
 
 
+def test_a_router_with_no_orchestrator_on_it_is_named_not_called_a_bug(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{pick_port()}"
+    stack = tmp_path / "short.yaml"
+    stack.write_text(f"extends: {DEMO}\nclock: {{start_timeout: 1}}\n")
+    at = ("--connect", endpoint)
+    with transport.router({"listen": [endpoint]}):  # a router, and no `hil up` behind it
+        cases = {
+            "node": (("node", "source", "--config", str(stack), *at),),
+            "record": (("record", str(stack), "--out", str(tmp_path / "r.mcap"), *at),),
+        }
+        done = all_of(cases, tmp_path)
+    for name, run in done.items():
+        assert_fails_like_a_tool(
+            name, run, 3, "no clock from the orchestrator on hil/", "within 1 s", "not running"
+        )
+        assert "a bug" not in run.stderr, f"{name}: {run.stderr}"
+
+
 def test_a_busy_port_is_named_with_the_way_out(run_file, tmp_path):
     port = pick_port()
     endpoint = f"tcp/127.0.0.1:{port}"
