@@ -9,6 +9,12 @@ Zenoh's own keys (TLS, user/password, access control) pass through ``zenoh.confi
 session, and through ``zenoh.router`` into the router's session only (the user dictionary and
 the access-control policy belong to the router, not to its clients).
 
+Zenoh's shared-memory transport is off unless ``zenoh.config`` turns it on
+(``transport.shared_memory.enabled``): the stack's messages are small (the largest,
+``viz/scene``, about 55 kB once a second), and with it on, every session that sends one over
+3 kB reserves a 16 MB pool in /dev/shm that each receiver maps as it meets it: a container's
+/dev/shm is often 64 MB, and a long run's resident memory grows by each pool it meets.
+
 Identities: with ``zenoh.credentials`` naming a file of ``user:password`` lines (Zenoh's own
 dictionary format), a client session logs in as the user ``zenoh.identity`` (``hil node NAME``
 sets it to the node's name, ``hil record`` to ``recorder``), with that user's password from the
@@ -106,7 +112,10 @@ def session_config(
             "multicast": {"enabled": bool(section.get("multicast_scouting", False))},
             "gossip": {"enabled": mode != "client"},
         },
-        "transport": {"link": {"tx": {"lease": lease, "keep_alive": 4}}},
+        "transport": {
+            "link": {"tx": {"lease": lease, "keep_alive": 4}},
+            "shared_memory": {"enabled": False},
+        },
     }
     if listen:
         conf["listen"] = {"endpoints": list(listen)}
