@@ -37,6 +37,7 @@ from mcap.reader import NonSeekingReader
 from runtime import acl, keys, transport
 from runtime.codec import attachment
 from runtime.config import set_dotted
+from runtime.errors import HilError
 from runtime.mcap_log import run_files
 from runtime.node import NS
 
@@ -226,7 +227,10 @@ class Replay:
             live = set(self.live)
         missing = sorted(set(opts.wait_for) - live)
         if missing:
-            raise TimeoutError(f"hil replay: node(s) {missing} did not appear within {timeout:g} s")
+            raise HilError(
+                f"hil replay: node(s) {', '.join(missing)} did not appear within {timeout:g} s "
+                f"(clock.start_timeout): start them against this router, or leave out --wait-for"
+            )
         return live
 
     def plan(self, live: set[str]) -> list[Logged]:

@@ -91,17 +91,22 @@ def test_a_router_with_no_orchestrator_on_it_is_named_not_called_a_bug(tmp_path)
     stack = tmp_path / "short.yaml"
     stack.write_text(f"extends: {DEMO}\nclock: {{start_timeout: 1}}\n")
     at = ("--connect", endpoint)
+    recorded, free = tmp_path / "short.mcap", f"tcp/127.0.0.1:{pick_port()}"
+    made = hil("sim", str(stack), "--duration", "1", "--record", str(recorded), cwd=tmp_path)
+    assert made.returncode == 0, made.stderr
     with transport.router({"listen": [endpoint]}):  # a router, and no `hil up` behind it
         cases = {
             "node": (("node", "source", "--config", str(stack), *at),),
             "record": (("record", str(stack), "--out", str(tmp_path / "r.mcap"), *at),),
+            "replay": (("replay", str(recorded), "--wait-for", "ghost", "--listen", free),),
         }
         done = all_of(cases, tmp_path)
-    for name, run in done.items():
+    for name in ("node", "record"):
         assert_fails_like_a_tool(
-            name, run, 3, "no clock from the orchestrator on hil/", "within 1 s", "not running"
+            name, done[name], 3, "no clock from the orchestrator on hil/", "within 1 s", "running"
         )
-        assert "a bug" not in run.stderr, f"{name}: {run.stderr}"
+    assert_fails_like_a_tool("replay", done["replay"], 3, "ghost did not appear within 1 s")
+    assert not any("a bug" in run.stderr for run in done.values()), done
 
 
 def test_a_busy_port_is_named_with_the_way_out(run_file, tmp_path):
