@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from array import array
 from collections.abc import Callable, Collection, Iterable, Iterator
 from dataclasses import asdict, dataclass
 from io import BytesIO
@@ -68,9 +69,7 @@ class _MessageIndex(MessageIndex):
 
 
 class _PackedChunkIndex(NamedTuple):
-    """A chunk's index as the bytes of its ChunkIndex record: about 400 bytes for a stack's
-    thirty channels where mcap's object with its dict of offsets takes about 2.5 kB, and a
-    long run keeps one for every chunk (one a second) until the summary is written."""
+    """One chunk's index as the bytes of its ChunkIndex record (what mcap's summary writes)."""
 
     message_end_time: int
     record: bytes
@@ -79,19 +78,36 @@ class _PackedChunkIndex(NamedTuple):
         stream.write(self.record)
 
 
-class _PackedChunkIndexes(list):
-    """mcap's list of chunk indexes, each kept packed (``_PackedChunkIndex``)."""
+class _PackedChunkIndexes:
+    """mcap's list of chunk indexes, kept as their records' bytes end to end: about 400 bytes a
+    chunk for a stack's thirty channels, where mcap's object with its dict of offsets takes
+    about 2.5 kB, and a long run keeps one for every chunk (one a second) until the summary."""
+
+    def __init__(self) -> None:
+        self._records = bytearray()
+        self._starts = array("Q")
+        self._end_times = array("Q")
 
     def append(self, index: ChunkIndex) -> None:
         builder = RecordBuilder()
         index.write(builder)
-        super().append(_PackedChunkIndex(index.message_end_time, builder.end()))
+        self._starts.append(len(self._records))
+        self._records += builder.end()
+        self._end_times.append(index.message_end_time)
+
+    def __len__(self) -> int:
+        return len(self._starts)
+
+    def __iter__(self) -> Iterator[_PackedChunkIndex]:
+        ends = [*self._starts[1:], len(self._records)][: len(self)]
+        for start, end, end_time in zip(self._starts, ends, self._end_times, strict=True):
+            yield _PackedChunkIndex(end_time, bytes(self._records[start:end]))
 
 
 def pack_chunk_indexes(writer: Writer) -> None:
-    """Have ``writer`` keep its chunk indexes packed: the same summary bytes (a test compares
-    the files), a fifth of the memory. Nothing changes where this mcap version keeps them
-    elsewhere."""
+    """Have ``writer`` keep its chunk indexes packed (``_PackedChunkIndexes``): the same
+    summary bytes (a test compares the files), a sixth of the memory. Nothing changes where
+    this mcap version keeps them elsewhere."""
     if getattr(writer, "_Writer__chunk_indices", None) == []:
         writer._Writer__chunk_indices = _PackedChunkIndexes()  # type: ignore[attr-defined]
 
