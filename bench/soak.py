@@ -267,6 +267,12 @@ def measure(
         subs.append(orchestrator.session.declare_subscriber(key, sampler.on_queue))
         sampler.t_start = time.monotonic() - sampler.t0
 
+    def after_loop(orchestrator: Any) -> None:
+        """Undeclare the callback while its session is open (also on Ctrl-C): a callback
+        subscriber left to the session's close can hang the interpreter's exit."""
+        while subs:
+            subs.pop().undeclare()
+
     if profile is not None:
         profile.mkdir(parents=True, exist_ok=True)
     load_before = load_text()
@@ -275,7 +281,7 @@ def measure(
     )
     run = timed_orchestrator(CONFIG, overrides, clock="realtime", duration=duration,
                              record=record, before_loop=before_loop,
-                             profile_dir=profile)  # fmt: skip
+                             after_loop=after_loop, profile_dir=profile)  # fmt: skip
     sampler.stop()
     recorded = from_file(record, window)
     rows = sampler.processes()

@@ -26,6 +26,7 @@ that takes longer than ``record.stall_s`` is reported as ``degraded`` while it l
 
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
 import platform
@@ -66,6 +67,25 @@ QUEUE_REPORT_S = 5.0
 
 FILE_OVERHEAD_BYTES = 1 << 20
 """Schemas, metadata, indexes and the summary of a run file, for the estimate [bytes]."""
+
+
+M_MMAP_THRESHOLD = -3
+"""glibc's ``mallopt`` parameter: blocks at least this large are mapped, not taken from the heap."""
+
+MMAP_THRESHOLD_BYTES = 128 * 1024
+"""glibc's own starting value, held fixed for the recorder's process (``steady_heap``)."""
+
+
+def steady_heap() -> None:
+    """Hold glibc's mmap threshold at 128 KiB in this process. Left to itself, glibc raises it
+    to the size of each mapped block it frees (up to 32 MB): a chunk's buffers and zstd's
+    context, a megabyte or so each second, then come from the heap, and the long-lived small
+    blocks placed between them keep it from shrinking: a real-time recorder grew by about
+    3 MB an hour so (bench/soak.py). Nothing happens where the C library is not glibc."""
+    try:
+        ctypes.CDLL(None).mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)
+    except (OSError, AttributeError):
+        pass
 
 
 def estimate_bytes(stack: Stack, duration_s: float) -> int:
@@ -150,6 +170,7 @@ class Recorder:
         info: dict,
         identity: str | None = RECORDER,
     ) -> None:
+        steady_heap()
         self.stack = stack
         self.vehicle = stack.vehicle
         self.info = info
