@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 from hil_testkit import REPO, pick_port
 
@@ -35,10 +36,16 @@ def exchange(config: dict) -> dict:
     and which Zenoh shared-memory pools the process mapped."""
     endpoint = f"tcp/127.0.0.1:{pick_port()}"
     section = {"listen": [endpoint], "connect": [endpoint], "config": config}
-    done = subprocess.run(
-        [sys.executable, "-c", EXCHANGE, json.dumps(section)],
-        capture_output=True, text=True, timeout=60, cwd=REPO,
-    )  # fmt: skip
+    shm = Path("/dev/shm")
+    before = set(shm.glob("*.zenoh"))
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", EXCHANGE, json.dumps(section)],
+            capture_output=True, text=True, timeout=60, cwd=REPO,
+        )  # fmt: skip
+    finally:  # Zenoh leaves its pools behind when the process ends: 16 MB each
+        for pool in set(shm.glob("*.zenoh")) - before:
+            pool.unlink(missing_ok=True)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])
 
