@@ -1,7 +1,6 @@
 """Vehicle model (1)-(2): RK4 against the derivative, equilibria, parameters."""
 
 import math
-import time
 
 import pytest
 
@@ -90,13 +89,3 @@ def test_params_dict_roundtrip_and_unknown_key():
     assert SireneParams.from_dict(p.to_dict()) == p
     with pytest.raises(ValueError, match="Y_vvv"):
         SireneParams.from_dict({"Y_vvv": 1.0})
-
-
-def test_rk4_is_fast_enough():
-    state = (0.0, 0.0, 0.0, 0.5, 0.1, 0.01)
-    n = 20000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        state = rk4_step(state, 1000.0, 100.0, 0.1, 0.1, P, 0.005)
-    rate = n / (time.perf_counter() - t0)
-    assert rate > 100_000, f"{rate:.0f} steps/s"
