@@ -37,6 +37,11 @@ COMMAND_GROUP = "auv_hil.commands"
 """Entry points that add subcommands: each is called with the subparsers to register on
 (``hil campaign`` from runtime/campaign/command.py, the bridge's tools from nodes/bridge/)."""
 
+PROCESS_COMMANDS = ("node", "record")
+"""The commands ``hil up`` starts its processes with. They read no plug-ins: each process
+would import every plug-in again (0.1 s of CPU apiece here) and log a broken one's line again,
+which ``hil up`` has already said once."""
+
 TOOL_CONNECT_TIMEOUT_S = 3.0
 """How long the tools (topics, echo, fault, arm, estop) wait for a router [s], unless
 ``HIL_CONNECT_TIMEOUT`` says otherwise: a person is waiting, and a local router answers in ms."""
@@ -573,7 +578,9 @@ def foxglove_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The ``hil`` parser for ``argv`` (default ``sys.argv[1:]``): the built-in commands, and
+    the plug-ins' unless ``argv`` is one of ``PROCESS_COMMANDS``."""
     parser = HilParser(
         prog="hil",
         description="Run, record, check and replay an AUV hardware-in-the-loop stack.",
@@ -771,6 +778,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_new(sub)
 
+    words = [word for word in (sys.argv[1:] if argv is None else argv) if word[:1] != "-"]
+    if not words or words[0] not in PROCESS_COMMANDS:
+        add_plugins(sub)
+    for command in sub.choices.values():
+        command.add_argument(
+            "--debug", action="store_true", default=argparse.SUPPRESS, help="as hil --debug"
+        )
+    return parser
+
+
+def add_plugins(sub: argparse._SubParsersAction) -> None:
+    """Register the commands of every installed plug-in (``COMMAND_GROUP`` entry points)."""
     for ep in entry_points(group=COMMAND_GROUP):
         try:
             ep.load()(sub)
@@ -780,18 +799,13 @@ def build_parser() -> argparse.ArgumentParser:
                 f"{type(error).__name__}: {error}",
                 file=sys.stderr,
             )
-    for command in sub.choices.values():
-        command.add_argument(
-            "--debug", action="store_true", default=argparse.SUPPRESS, help="as hil --debug"
-        )
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the command line and run the subcommand. The one error boundary: a failure a user
     can meet is one line on stderr and its exit code (README); a bug is one line and exit 3;
     the traceback only with ``--debug`` or ``HIL_DEBUG=1``."""
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     debug = args.debug or os.environ.get("HIL_DEBUG", "") not in ("", "0")
     logging.basicConfig(
         level=args.log_level.upper(),

@@ -72,6 +72,11 @@ from runtime.status import StatusBoard
 
 log = logging.getLogger("hil.up")
 
+CHILD_ENV_DEFAULTS = {"OPENBLAS_NUM_THREADS": "1"}
+"""What a child's environment holds unless the user's says otherwise: a node's numpy works on
+vectors of two to six entries, where a BLAS thread pool is only start-up cost (0.1 s of CPU
+per process here) and threads beside a real-time loop."""
+
 SATELLITE_GRACE_S = 10.0
 """A satellite whose primary is out of reach this long [s of run time] after the end of the
 run (``--duration``) stops its own nodes: nobody is left to say stop."""
@@ -296,7 +301,8 @@ class Orchestrator:
     def _spawn(self, name: str, argv: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{name}.log"
-        env = dict(os.environ, PYTHONUNBUFFERED="1", **lifeline.env(), **self.options.extra_env)
+        env = {**CHILD_ENV_DEFAULTS, **os.environ, "PYTHONUNBUFFERED": "1", **lifeline.env()}
+        env.update(self.options.extra_env)
         with open(log_path, "wb") as out:
             popen = subprocess.Popen(
                 [sys.executable, "-m", "runtime.cli", *argv],

@@ -96,7 +96,7 @@ def _simulate(job: Job) -> RunResult:
     from runtime.cli import build_parser, simulate
 
     argv = ["sim", *job.argv(), "--quiet", "--writer", job.writer]
-    return simulate(build_parser().parse_args(argv), summaries=False)
+    return simulate(build_parser(argv).parse_args(argv), summaries=False)
 
 
 def _lockstep(job: Job, time_limit: float, log: TextIO) -> RunResult:
