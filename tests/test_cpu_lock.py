@@ -1,70 +1,98 @@
-"""The CPU lock of tests/conftest.py: a ``timing`` test and an ``exclusive_cpu`` test on the
-two workers never overlap, two ``timing`` tests do."""
+"""The cores' shares and the CPU lock of tests/conftest.py, on real pytest workers: tests at
+once only as far as their ``cores`` add up to the cores (one each unmarked); a ``cores("all")``
+test alone; a ``timing`` test and an ``exclusive_cpu`` test never at once, two ``timing`` tests
+at once."""
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
+
+import pytest
 
 HERE = Path(__file__).resolve().parent
 
-TESTS = textwrap.dedent(
-    """
-    import json, os, time
-    import pytest
+TEST = """
+import json, os, time
+import pytest
 
-    def hold(name):
-        start = time.monotonic()
-        time.sleep(1.5)
-        with open(os.environ["SPANS"], "a") as out:
-            out.write(json.dumps([name, start, time.monotonic()]) + "\\n")
+{decorator}
+def test_hold():
+    start = time.monotonic()
+    time.sleep(1.5)
+    with open(os.environ["SPANS"], "a") as out:
+        out.write(json.dumps([{name!r}, start, time.monotonic()]) + "\\n")
+"""
 
-    @pytest.mark.{first}
-    def test_first():
-        hold("first")
+CORES = sorted(os.sched_getaffinity(0))[:2]
+"""The two cores the inner runs are held to, so that there are two slots on any machine."""
 
-    @pytest.mark.{second}
-    def test_second():
-        hold("second")
-    """
-)
+pytestmark = pytest.mark.skipif(len(CORES) < 2, reason="needs two cores")
 
 
-def spans(tmp_path: Path, first: str, second: str) -> dict[str, tuple[float, float]]:
-    """Run two marked tests on two workers (one each) and return when each held its body; on a
-    lock of their own (their TMPDIR), so they do not wait for this suite's timing tests."""
+def spans(tmp_path: Path, *markers: str) -> list[tuple[float, float]]:
+    """Run one test per marker ("" for none), each in a file of its own on a worker of its own,
+    on two cores, and return when each held its body; on slots and a lock of their own (their
+    TMPDIR), so they do not wait for this suite's tests."""
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
-    for name in ("test_a.py", "test_b.py"):
-        (tmp_path / name).write_text(TESTS.format(first=first, second=second))
+    for i, marker in enumerate(markers):
+        decorator = f"@pytest.mark.{marker}" if marker else ""
+        (tmp_path / f"test_{i}.py").write_text(TEST.format(decorator=decorator, name=str(i)))
     record = tmp_path / "spans.jsonl"
-    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "2"]
-    argv += ["--dist", "loadfile", "-k", "test_a.py and test_first or test_b.py and test_second"]
+    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", str(len(markers))]
     run = subprocess.run(
-        [*argv, str(tmp_path)],
+        [*argv, "--dist", "loadfile", str(tmp_path)],
         cwd=tmp_path,
         env={"SPANS": str(record), "PATH": "/usr/bin:/bin", "TMPDIR": str(tmp_path)},
         capture_output=True,
         text=True,
         timeout=120,
+        preexec_fn=lambda: os.sched_setaffinity(0, CORES),
     )
     assert run.returncode == 0, run.stdout + run.stderr
     rows = [json.loads(line) for line in record.read_text().splitlines()]
-    return {name: (start, end) for name, start, end in rows}
+    assert sorted(int(name) for name, _, _ in rows) == list(range(len(markers))), rows
+    return [(start, end) for _, start, end in sorted(rows, key=lambda row: int(row[0]))]
 
 
 def overlap(a: tuple[float, float], b: tuple[float, float]) -> float:
     return min(a[1], b[1]) - max(a[0], b[0])
 
 
+def most_at_once(found: list[tuple[float, float]]) -> int:
+    """The largest number of the spans that hold one instant."""
+    return max(sum(start <= t < end for start, end in found) for t, _ in found)
+
+
 def test_a_timing_test_waits_for_an_exclusive_one(tmp_path):
-    found = spans(tmp_path, "exclusive_cpu", "timing")
-    assert overlap(found["first"], found["second"]) <= 0, found
+    exclusive, timing = spans(tmp_path, "exclusive_cpu", "timing")
+    assert overlap(exclusive, timing) <= 0, (exclusive, timing)
 
 
 def test_two_timing_tests_run_at_once(tmp_path):
-    found = spans(tmp_path, "timing", "timing")
-    assert overlap(found["first"], found["second"]) > 0.5, found
+    first, second = spans(tmp_path, "timing", "timing")
+    assert overlap(first, second) > 0.5, (first, second)
+
+
+@pytest.mark.parametrize(
+    ("markers", "at_once"),
+    [
+        (("", "", ""), 2),  # one core each: two at a time on two cores
+        (("", "cores(0.5)", "cores(0.5)"), 3),  # two that mostly wait beside one core's test
+        (("", "", "cores(0.5)"), 2),  # and not beside two of them
+        (("", "", "cores(0)"), 3),  # one that takes no core beside anything
+    ],
+    ids=["unmarked", "two-halves-beside-one", "no-half-beside-two", "none-beside-two"],
+)
+def test_tests_run_at_once_as_far_as_their_cores_add_up(tmp_path, markers, at_once):
+    found = spans(tmp_path, *markers)
+    assert most_at_once(found) == at_once, found
+
+
+def test_a_test_that_needs_the_machine_runs_alone(tmp_path):
+    alone, *others = spans(tmp_path, 'cores("all")', "", "")
+    assert all(overlap(alone, span) <= 0 for span in others), (alone, others)

@@ -21,9 +21,11 @@ WAYPOINTS = ("waypoints", "waypoints_current", "waypoints_fast")
 
 
 def run_recorded(name: str, tmp_path: Path) -> dict:
-    """Run a shipped scenario with ``hil sim``, then read its figures back from the MCAP."""
+    """Run a shipped scenario with ``hil sim``, then read its figures back from the MCAP (once:
+    not also for the node types' end-of-run summaries, which say the same)."""
     path = tmp_path / f"{name}.mcap"
-    code = cli.main(["--log-level", "WARNING", "sim", name, "--record", str(path), "--quiet"])
+    argv = ["sim", name, "--record", str(path), "--quiet"]
+    code = cli.simulate(cli.build_parser(argv).parse_args(argv), summaries=False).code
     assert code == 0, f"{name}: hil sim exited {code}"
     stack = config_mod.load(cli.find_config(name))
     return {"stack": stack.config, **mission_figures(stack.config, path)}

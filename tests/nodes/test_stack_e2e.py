@@ -72,6 +72,7 @@ def test_lockstep_stream_equals_inprocess(
 
 
 @pytest.mark.slow
+@pytest.mark.cores(0.5)
 def test_realtime_positioning_runs_end_to_end(tmp_path: Path) -> None:
     """A 20 s positioning run on the wall clock: every topic at its rate, the vehicle moving."""
     path = tmp_path / "rt.mcap"

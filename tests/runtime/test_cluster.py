@@ -86,6 +86,7 @@ def namespace_pids(ns: str) -> set[int]:
     return {int(p) for p in done.stdout.split()}
 
 
+@pytest.mark.cores(0.5)
 def test_a_campaign_runs_on_two_hosts_and_survives_losing_one(pair, cluster, tmp_path, capfd):
     started = campaign_on(pair, cluster, SMOKE, tmp_path / "two")
     _, stderr = started.communicate(timeout=300)

@@ -54,6 +54,7 @@ def stamp_s(message: dict, epoch_ns: int) -> float:
     return (message["stamp"]["sec"] * 1_000_000_000 + message["stamp"]["nsec"] - epoch_ns) / 1e9
 
 
+@pytest.mark.cores(0.5)
 def test_restart_with_backoff_failsafe_and_resume(tmp_path, port):
     out = tmp_path / "health.mcap"
     up = LiveHil(

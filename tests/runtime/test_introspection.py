@@ -21,6 +21,7 @@ from hil_testkit import (
 
 
 @pytest.mark.slow
+@pytest.mark.cores(0.5)
 def test_topics_and_echo_see_a_live_stack(tmp_path: Path) -> None:
     port = pick_port()
     up = run_hil_async(

@@ -34,6 +34,7 @@ def wait_gone(pids: list[int], timeout: float) -> float:
 
 @pytest.mark.slow
 @pytest.mark.timing  # a wall-clock bound: never beside a SCHED_FIFO stack (tests/conftest.py)
+@pytest.mark.cores("all")  # nor beside a test that loads a core (1.6 s beside a lockstep run)
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_sigkill_of_hil_up_leaves_no_child(tmp_path: Path, clock: str) -> None:
     up = run_hil_async(

@@ -131,6 +131,7 @@ def zeroed(state: dict) -> bool:
 
 
 @pytest.mark.slow
+@pytest.mark.cores(0.5)
 def test_cut_link_failsafe_then_resume(pair, tmp_path):
     primary, satellite, primary_mcap, satellite_mcap = start(pair, tmp_path, duration=30)
     try:
@@ -228,6 +229,7 @@ def test_cut_link_failsafe_then_resume(pair, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.cores(0.5)
 def test_a_link_never_restored_hangs_nothing(pair, tmp_path):
     duration = 12.0
     primary, satellite, primary_mcap, satellite_mcap = start(pair, tmp_path, duration)

@@ -91,6 +91,7 @@ def test_hil_node_needs_a_name_or_a_process(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.cores(0.5)
 def test_a_killed_group_reports_each_node_and_restarts_as_one(tmp_path, port):
     """SIGKILL of a process hosting two nodes: both die on ``health/nodes``, the process is
     started again once, both are back, and the run ends at its duration."""

@@ -58,6 +58,7 @@ def recorder_pid(up_pid: int, timeout: float = 20.0) -> int:
     raise AssertionError("no `hil record` child")
 
 
+@pytest.mark.cores(0.5)
 def test_sigkill_of_the_recorder_loses_only_the_unfinished_chunk(tmp_path, port):
     out = tmp_path / "crash.mcap"
     up = run_hil_async(

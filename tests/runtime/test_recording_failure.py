@@ -226,6 +226,7 @@ def test_lockstep_on_a_full_disk_runs_the_same_stream_and_exits_5(small_disk, tm
         assert log.sequence == [m.sequence for m in prefix[m_topic][: len(log.sequence)]]
 
 
+@pytest.mark.cores(0.5)
 def test_realtime_on_a_full_disk_says_so_on_health_and_exits_5(small_disk, tmp_path, port):
     fill(small_disk, 500_000)
     record = small_disk / "run.mcap"

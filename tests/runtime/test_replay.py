@@ -36,6 +36,7 @@ def test_live_outputs_follow_the_recorded_graph() -> None:
     }
 
 
+@pytest.mark.cores(0.5)
 def test_replayed_inputs_reproduce_the_recorded_commands(tmp_path) -> None:
     recorded = tmp_path / "run.mcap"
     up = run_hil(

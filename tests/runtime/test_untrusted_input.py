@@ -33,6 +33,7 @@ DURATION_S = 5
 TARGETS = {"signal/raw": "filter", "signal/filtered": "sink"}
 
 
+@pytest.mark.cores(0.5)
 def test_bad_payloads_are_dropped_counted_and_harmless(tmp_path, port):
     out = tmp_path / "untrusted.mcap"
     up = run_hil_async(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import socket
 import subprocess
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -70,11 +71,15 @@ def run_up(path: Path, folder: Path, arm: bool) -> subprocess.CompletedProcess:
 @pytest.mark.slow
 def test_short_positioning_completes_on_the_serial_bridge_as_emulated(tmp_path):
     device = Device(tmp_path)
-    try:
-        serial = run_up(short_positioning(tmp_path, "serial", device.link), tmp_path, arm=True)
-    finally:
-        device.stop()
-    emulated = run_up(short_positioning(tmp_path, "emulated", device.link), tmp_path, arm=False)
+    with ThreadPoolExecutor(1) as beside:  # the two real-time runs at once: each mostly waits
+        other = beside.submit(
+            run_up, short_positioning(tmp_path, "emulated", device.link), tmp_path, arm=False
+        )
+        try:
+            serial = run_up(short_positioning(tmp_path, "serial", device.link), tmp_path, arm=True)
+        finally:
+            device.stop()
+        emulated = other.result()
     for run in (serial, emulated):
         assert run.returncode == 0, run.stdout[-3000:]
         assert "complete: within 2 m for 2 s" in run.stdout, run.stdout[-3000:]
