@@ -26,6 +26,7 @@ TICK_S = 0.02
 
 @pytest.mark.slow
 @pytest.mark.timing
+@pytest.mark.cores("all")  # a bound of milliseconds on a real-time stack
 def test_a_later_node_of_a_process_is_not_late_by_the_earlier_nodes_step(tmp_path, port):
     out = tmp_path / "phases.mcap"
     done = run_hil(

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
 
-pytestmark = [pytest.mark.slow, pytest.mark.timing]
+# the machine to itself: beside two real-time stacks its loop's p99 reached 17-54 ms in some
+# one-second windows (CI, three workers)
+pytestmark = [pytest.mark.slow, pytest.mark.timing, pytest.mark.cores("all")]
 
 DURATION_S = 20
 RATE_HZ = 50
