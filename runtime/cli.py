@@ -801,11 +801,16 @@ def add_plugins(sub: argparse._SubParsersAction) -> None:
             )
 
 
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """``argv`` (default ``sys.argv[1:]``) parsed by the parser built for it (``build_parser``)."""
+    return build_parser(argv).parse_args(argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse the command line and run the subcommand. The one error boundary: a failure a user
     can meet is one line on stderr and its exit code (README); a bug is one line and exit 3;
     the traceback only with ``--debug`` or ``HIL_DEBUG=1``."""
-    args = build_parser(argv).parse_args(argv)
+    args = parse_args(argv)
     debug = args.debug or os.environ.get("HIL_DEBUG", "") not in ("", "0")
     logging.basicConfig(
         level=args.log_level.upper(),

@@ -93,10 +93,10 @@ def figure(figures: Mapping[str, Any], dotted: str) -> Any:
 def _simulate(job: Job) -> RunResult:
     """``hil sim`` through its own parser and command function, in this process, without the
     node types' summaries (``hil check`` of the run gives the same figures)."""
-    from runtime.cli import build_parser, simulate
+    from runtime.cli import parse_args, simulate
 
     argv = ["sim", *job.argv(), "--quiet", "--writer", job.writer]
-    return simulate(build_parser(argv).parse_args(argv), summaries=False)
+    return simulate(parse_args(argv), summaries=False)
 
 
 def _lockstep(job: Job, time_limit: float, log: TextIO) -> RunResult:

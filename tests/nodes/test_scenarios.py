@@ -25,7 +25,7 @@ def run_recorded(name: str, tmp_path: Path) -> dict:
     not also for the node types' end-of-run summaries, which say the same)."""
     path = tmp_path / f"{name}.mcap"
     argv = ["sim", name, "--record", str(path), "--quiet"]
-    code = cli.simulate(cli.build_parser(argv).parse_args(argv), summaries=False).code
+    code = cli.simulate(cli.parse_args(argv), summaries=False).code
     assert code == 0, f"{name}: hil sim exited {code}"
     stack = config_mod.load(cli.find_config(name))
     return {"stack": stack.config, **mission_figures(stack.config, path)}
