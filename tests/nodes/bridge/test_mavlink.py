@@ -10,8 +10,6 @@ from bridge_kit import PREARM, Driver, bridge_stack, free_udp_port
 
 from nodes.bridge.thrustmap import ThrustMap
 
-pytestmark = pytest.mark.cores(0.5)  # the ArduSub peer and the bridge mostly wait on UDP
-
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
 
 

@@ -9,8 +9,6 @@ from bridge_kit import Device, Driver, bridge_stack
 
 from nodes.bridge.thrustmap import ThrustMap
 
-pytestmark = pytest.mark.cores(0.5)  # the device and the bridge mostly wait on the pty
-
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
 
 
