@@ -173,6 +173,20 @@ class Driver:
             self.k += 1
         return out
 
+    def run_until(
+        self, done: Callable[[Driver], bool], timeout: float, each: Callable[[Driver], None]
+    ) -> None:
+        """Step until ``done(self)`` holds (checked after every step), failing after ``timeout``
+        seconds of steps: for what the peer's answers decide, which a loaded machine delays."""
+        end = self.k + round(timeout / self.period)
+        while not (self.outputs and done(self)):
+            assert self.k < end, f"not done after {timeout} s: {self.status()}"
+            self.run(self.period, each)
+
+    def checked(self) -> bool:
+        """Connected, and the backend's checks of the device (parameters) are done."""
+        return self.status()["connected"] and not self.node.backend.checking()
+
     def status(self) -> dict:
         """The latest bridge/status published."""
         return next(o["bridge/status"] for o in reversed(self.outputs) if "bridge/status" in o)

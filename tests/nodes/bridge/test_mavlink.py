@@ -30,7 +30,8 @@ def test_arm_override_matching_the_map_and_disarm_at_shutdown():
     peer = passthrough_peer(port)
     thrust = [300.0, -450.0]
     try:
-        driver.run(0.6, lambda d: d.command(thrust))
+        driver.run_until(Driver.checked, 10.0, lambda d: d.command(thrust))
+        driver.run(0.2, lambda d: d.command(thrust))
         status = driver.status()
         assert status["connected"] and status["state"] == "disarmed", status
         assert peer.events("arm") == []
@@ -63,7 +64,7 @@ def test_link_loss_disarms_and_heartbeats_back_stay_disarmed():
     driver = mavlink_driver(port, link_timeout=0.4)
     peer = manual_peer(port)
     try:
-        driver.run(0.4, lambda d: d.command([200.0, 200.0]))
+        driver.run_until(Driver.checked, 10.0, lambda d: d.command([200.0, 200.0]))
         driver.arm()
         driver.run(0.5, lambda d: d.command([200.0, 200.0]))
         assert driver.status()["state"] == "armed"
@@ -93,7 +94,7 @@ def mavlink_driver(port: int, **mavlink) -> Driver:
 
 def connect_and_arm(driver: Driver, thrust: list[float]) -> dict:
     """Connect (parameter checks included), ask to arm, and return the last status."""
-    driver.run(0.5, lambda d: d.command(thrust))
+    driver.run_until(Driver.checked, 10.0, lambda d: d.command(thrust))
     driver.arm()
     driver.run(0.5, lambda d: d.command(thrust))
     return driver.status()
