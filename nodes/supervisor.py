@@ -9,7 +9,6 @@ from typing import Any
 
 from nodes.common import clip_words, number, rate
 from nodes.math.switching import Switching
-from nodes.report import mission_figures, summary_lines
 from runtime import keys
 from runtime.node import Node, NodeSpec
 
@@ -220,11 +219,15 @@ class Supervisor(Node):
     @classmethod
     def summarize(cls, stack: Mapping[str, Any], mcap_path: Path) -> list[str]:
         """The mission summary of a recorded run (balls, final distance, heading, V^c)."""
+        from nodes.report import mission_figures, summary_lines  # MCAP reading: after a run only
+
         return summary_lines(mission_figures(stack, Path(mcap_path)))
 
     @classmethod
     def check_figures(cls, stack: Mapping[str, Any], mcap_path: Path) -> dict[str, Any]:
         """The mission criteria for ``hil check`` (nodes/report.py), bounded by the spec."""
+        from nodes.report import mission_figures
+
         return mission_figures(stack, Path(mcap_path))
 
     @classmethod

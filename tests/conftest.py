@@ -24,6 +24,7 @@ tests start keep their bytecode in one cache folder of this user's temporary fol
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import tempfile
 import time
@@ -57,11 +58,10 @@ def core_slots() -> list[Path]:
 
 def wanted_slots(node: pytest.Item) -> int:
     """How many slots a test holds: what its ``cores`` marker says, one core without it."""
-    marker = node.get_closest_marker("cores")
+    cores = _cores(node)
     total = len(core_slots())
-    if marker is None:
+    if cores is None:
         return min(SLOTS_PER_CORE, total)
-    (cores,) = marker.args
     return total if cores == "all" else min(round(float(cores) * SLOTS_PER_CORE), total)
 
 
@@ -95,15 +95,65 @@ def take_slots(count: int, stack: ExitStack) -> None:
         time.sleep(SLOT_POLL_S)
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Files with the most whole-stack runs (``slow``) first, the quick ones last (each file in
-    its order): the workers take files in this order, so that the end of a run is short tests
-    filling the cores, not one long run keeping a worker after the others are done."""
-    slow: dict[Path, int] = {}
-    for item in items:
-        slow[item.path] = slow.get(item.path, 0) + (item.get_closest_marker("slow") is not None)
-    order = {path: rank for rank, path in enumerate(sorted(slow, key=lambda p: -slow[p]))}
+DURATIONS = Path(__file__).with_name("durations.json")
+"""Each test file's measured time [s] (its tests' calls and teardowns, one run): the order the
+workers take files in. ``pytest --store-durations`` writes it again after a run that passed."""
+
+UNMEASURED_S = 10.0
+"""What a file not in DURATIONS is taken to cost [s]: a new file runs early, not in the tail."""
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption(
+        "--store-durations",
+        action="store_true",
+        help=f"after a run that passes, write each test file's time to {DURATIONS.name}",
+    )
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Files that need the machine to themselves (``cores("all")``) first, while nothing else
+    is running to be waited for; then the longest first (DURATIONS), each file in its order.
+    The workers take files in this order (``--no-loadscope-reorder``), so that the end of a run
+    is short files filling the cores, not one long run keeping a worker after the others are
+    done."""
+    measured = json.loads(DURATIONS.read_text()) if DURATIONS.exists() else {}
+    alone = {item.path for item in items if _cores(item) == "all"}
+
+    def key(path: Path) -> tuple[bool, float, str]:  # the same order on every worker
+        name = Path(os.path.relpath(path, config.rootpath)).as_posix()
+        return path not in alone, -measured.get(name, UNMEASURED_S), name
+
+    order = {path: rank for rank, path in enumerate(sorted({i.path for i in items}, key=key))}
     items.sort(key=lambda item: order[item.path])
+
+
+def _cores(item: pytest.Item) -> float | str | None:
+    """What the test's ``cores`` marker asks for (None: unmarked)."""
+    marker = item.get_closest_marker("cores")
+    return None if marker is None else marker.args[0]
+
+
+_spent: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Add up each file's calls and teardowns (not its setups: they wait for the cores)."""
+    if report.when != "setup":
+        name = report.nodeid.split("::")[0]
+        _spent[name] = _spent.get(name, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """With ``--store-durations``, on the controller, after a run that passed: DURATIONS, the
+    files of this run measured again, the others kept."""
+    config = session.config
+    store = config.getoption("store_durations") and not hasattr(config, "workerinput")
+    if store and exitstatus == 0:
+        old = json.loads(DURATIONS.read_text()) if DURATIONS.exists() else {}
+        new = {name: round(seconds, 1) for name, seconds in _spent.items()}
+        rows = sorted({**old, **new}.items(), key=lambda row: -row[1])
+        DURATIONS.write_text(json.dumps(dict(rows), indent=1) + "\n")
 
 
 @pytest.fixture(autouse=True)

@@ -1,7 +1,8 @@
 """The cores' shares and the CPU lock of tests/conftest.py, on real pytest workers: tests at
 once only as far as their ``cores`` add up to the cores (one each unmarked); a ``cores("all")``
 test alone; a ``timing`` test and an ``exclusive_cpu`` test never at once, two ``timing`` tests
-at once."""
+at once; the files handed out in the order of tests/conftest.py (as pyproject.toml's
+``--dist loadfile --no-loadscope-reorder`` keeps it)."""
 
 from __future__ import annotations
 
@@ -34,18 +35,19 @@ CORES = sorted(os.sched_getaffinity(0))[:2]
 pytestmark = pytest.mark.skipif(len(CORES) < 2, reason="needs two cores")
 
 
-def spans(tmp_path: Path, *markers: str) -> list[tuple[float, float]]:
-    """Run one test per marker ("" for none), each in a file of its own on a worker of its own,
-    on two cores, and return when each held its body; on slots and a lock of their own (their
-    TMPDIR), so they do not wait for this suite's tests."""
+def spans(tmp_path: Path, *markers: str, workers: int = 0) -> list[tuple[float, float]]:
+    """Run one test per marker ("" for none), each in a file of its own on a worker of its own
+    (or on ``workers`` workers), on two cores, and return when each held its body; on slots and
+    a lock of their own (their TMPDIR), so they do not wait for this suite's tests."""
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
     for i, marker in enumerate(markers):
         decorator = f"@pytest.mark.{marker}" if marker else ""
         (tmp_path / f"test_{i}.py").write_text(TEST.format(decorator=decorator, name=str(i)))
     record = tmp_path / "spans.jsonl"
-    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", str(len(markers))]
+    argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
+    dist = ["-n", str(workers or len(markers)), "--dist", "loadfile", "--no-loadscope-reorder"]
     run = subprocess.run(
-        [*argv, "--dist", "loadfile", str(tmp_path)],
+        [*argv, *dist, str(tmp_path)],
         cwd=tmp_path,
         env={"SPANS": str(record), "PATH": "/usr/bin:/bin", "TMPDIR": str(tmp_path)},
         capture_output=True,
@@ -96,3 +98,9 @@ def test_tests_run_at_once_as_far_as_their_cores_add_up(tmp_path, markers, at_on
 def test_a_test_that_needs_the_machine_runs_alone(tmp_path):
     alone, *others = spans(tmp_path, 'cores("all")', "", "")
     assert all(overlap(alone, span) <= 0 for span in others), (alone, others)
+
+
+def test_files_go_out_needing_the_machine_first_then_the_longest_first(tmp_path):
+    (tmp_path / "durations.json").write_text(json.dumps({"test_0.py": 1.0, "test_1.py": 5.0}))
+    found = spans(tmp_path, "", "", 'cores("all")', workers=1)  # test_2.py: not measured
+    assert sorted(range(3), key=lambda i: found[i][0]) == [2, 1, 0], found
