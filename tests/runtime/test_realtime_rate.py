@@ -2,17 +2,29 @@
 
 ``hil up demo --clock realtime --duration 20`` (sink stop_after raised so the duration ends it):
 the MCAP holds about 1000 ``signal/raw`` messages (+-1 %), every seq of every topic, and the
-nodes' own ``stats/*`` report a p99 wake-up lateness below a loose bound. The recorder's
-receive times give an independent look at the same thing (lateness plus transport).
+nodes' own ``stats/*`` report a p99 wake-up lateness below a loose bound. The bound grows
+with the host's own floor, measured side by side: a thread of the test waits for the same
+deadlines the same way (``wait_until``, ``clock.spin``) for as long as the run, with nothing of
+the stack in it; on a host that wakes its threads late, the stack's loops may be that late and
+some more, not more than that. The recorder's receive times give an independent look at the
+same thing (lateness plus transport).
 """
 
 from __future__ import annotations
 
 import json
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
+
+from runtime.binding import percentiles
+from runtime.config import RUNTIME_SCHEMA
+from runtime.executors.realtime import wait_until
 
 # the machine to itself: beside two real-time stacks its loop's p99 reached 17-54 ms in some
 # one-second windows (CI, three workers)
@@ -21,15 +33,52 @@ pytestmark = [pytest.mark.slow, pytest.mark.timing, pytest.mark.cores("all")]
 DURATION_S = 20
 RATE_HZ = 50
 JITTER_P99_BOUND_S = 5e-3
+"""The bound of the median window's p99 lateness on a host that wakes its threads on time [s]."""
+
+FLOOR_FACTOR = 3.0
+"""On a host that does not, the bound is this many times the host's own floor (the probe's)."""
+
+SPIN_S = RUNTIME_SCHEMA["properties"]["clock"]["properties"]["spin"]["default"]
+
+
+@contextmanager
+def wakeup_floor(period_s: float) -> Iterator[list[float]]:
+    """While the block runs, a thread waits for deadlines ``period_s`` apart the way a real-time
+    node does; gives the p99 lateness [s] of each second of it (filled when the block ends)."""
+    stop = threading.Event()
+    late: list[float] = []
+    first = time.time_ns()
+
+    def probe() -> None:
+        k = 0
+        while True:
+            k += 1
+            deadline = first + round(k * period_s * 1e9)
+            if wait_until(deadline, stop, round(SPIN_S * 1e9)):
+                return
+            late.append((time.time_ns() - deadline) / 1e9)
+
+    thread = threading.Thread(target=probe, name="wakeup-floor", daemon=True)
+    thread.start()
+    windows: list[float] = []
+    try:
+        yield windows
+    finally:
+        stop.set()
+        thread.join()
+        per_window = round(1.0 / period_s)
+        for start in range(0, len(late) - per_window + 1, per_window):
+            windows.extend(percentiles(late[start : start + per_window], (99,)))
 
 
 def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
     out = tmp_path / "rt.mcap"
-    done = run_hil(
-        "up", str(DEMO), "--clock", "realtime", "--duration", str(DURATION_S),
-        "--set", "nodes.sink.stop_after=1000", "--record", str(out), *listen(port),
-        cwd=tmp_path, timeout=DURATION_S + 60,
-    )  # fmt: skip
+    with wakeup_floor(1.0 / RATE_HZ) as floor:
+        done = run_hil(
+            "up", str(DEMO), "--clock", "realtime", "--duration", str(DURATION_S),
+            "--set", "nodes.sink.stop_after=1000", "--record", str(out), *listen(port),
+            cwd=tmp_path, timeout=DURATION_S + 60,
+        )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
     assert f"duration {DURATION_S} s reached" in done.stdout
     rec = read_mcap(out)
@@ -46,7 +95,12 @@ def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
         assert seqs == list(range(len(seqs))), topic
     assert json.loads(rec.metadata["recording"]["seq_gaps"]) == {}
 
-    lines = []
+    bound = max(JITTER_P99_BOUND_S, FLOOR_FACTOR * float(np.median(floor)))
+    lines = [
+        f"host floor (a thread of the test, {RATE_HZ} Hz): p99 median {1e3 * np.median(floor):.3f}"
+        f" ms / worst window {1e3 * max(floor):.3f} ms over {len(floor)} windows;"
+        f" bound on the nodes' p99 median {1e3 * bound:.3f} ms"
+    ]
     for node in ("source", "filter", "sink"):
         stats = rec.decoded(f"stats/{node}")
         assert len(stats) >= DURATION_S - 2, node
@@ -63,8 +117,8 @@ def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
             f" max {1e3 * worst:.3f} ms, overruns {last['overruns']}, steps {last['steps']},"
             f" window rates {min(rates):g}..{max(rates):g} Hz"
         )
-        assert np.median(p99) < JITTER_P99_BOUND_S, lines[-1]
-        assert np.quantile(p99, 0.9) < 2 * JITTER_P99_BOUND_S, lines[-1]
+        assert np.median(p99) < bound, "\n".join((lines[0], lines[-1]))
+        assert np.quantile(p99, 0.9) < 2 * bound, "\n".join((lines[0], lines[-1]))
         assert last["overruns"] <= 0.01 * last["steps"], lines[-1]
         assert last["rejects"] == 0
         assert np.median(rates) == pytest.approx(last["period_hz"]), lines[-1]
