@@ -12,7 +12,11 @@ a core idle, and no test's wall-clock bound meets more load than it was written 
 - tests that measure time and tests that load the CPU with ``SCHED_FIFO`` stacks never run at
   the same moment: a ``timing`` test holds a shared lock on one more file, an
   ``exclusive_cpu`` test holds it exclusively, so they wait for each other and nothing else
-  does. Slots are taken before that lock, so no two tests wait for each other in a circle.
+  does. Slots are taken before that lock, so no two tests wait for each other in a circle;
+- a fixture of a module or of the session (a recorded run, a Ray cluster, shared by the tests
+  of a file) holds one core while it sets up: pytest sets it up before the first test that
+  needs it takes its share, and so beside the shares of two other tests it would be a third
+  core's worth of work on two cores.
 
 The suite starts some thousands of Python processes (every ``hil`` command and each node of
 every stack). Where the environment says ``PYTHONDONTWRITEBYTECODE``, each of them would
@@ -29,7 +33,7 @@ import os
 import tempfile
 import time
 from collections.abc import Iterator
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import pytest
@@ -156,6 +160,31 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
         DURATIONS.write_text(json.dumps(dict(rows), indent=1) + "\n")
 
 
+_holding: list[str] = []
+"""What this worker holds a share of the cores for right now (a test, a fixture): one at a time."""
+
+
+@contextmanager
+def _share(count: int, what: str) -> Iterator[None]:
+    """Hold ``count`` slots for ``what``."""
+    with ExitStack() as stack:
+        take_slots(count, stack)
+        _holding.append(what)
+        stack.callback(_holding.clear)
+        yield
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_fixture_setup(fixturedef: pytest.FixtureDef, request: pytest.FixtureRequest):
+    """A fixture broader than a test does its setup under one core's share (none where this
+    worker holds one already: another fixture's, or a test's that asked for it late)."""
+    if fixturedef.scope == "function" or _holding:
+        yield
+        return
+    with _share(min(SLOTS_PER_CORE, len(core_slots())), fixturedef.argname):
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _cpu_lock(request: pytest.FixtureRequest) -> Iterator[None]:
     """Take the cores' slots, then the CPU lock, as the test's markers ask (unlocked on close)."""
@@ -166,7 +195,7 @@ def _cpu_lock(request: pytest.FixtureRequest) -> Iterator[None]:
     else:
         mode = None
     with ExitStack() as stack:
-        take_slots(wanted_slots(request.node), stack)
+        stack.enter_context(_share(wanted_slots(request.node), request.node.nodeid))
         if mode is not None:
             fcntl.flock(stack.enter_context(CPU_LOCK.open("a")), mode)
         yield

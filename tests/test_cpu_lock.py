@@ -1,8 +1,9 @@
 """The cores' shares and the CPU lock of tests/conftest.py, on real pytest workers: tests at
 once only as far as their ``cores`` add up to the cores (one each unmarked); a ``cores("all")``
-test alone; a ``timing`` test and an ``exclusive_cpu`` test never at once, two ``timing`` tests
-at once; the files handed out in the order of tests/conftest.py (as pyproject.toml's
-``--dist loadfile --no-loadscope-reorder`` keeps it)."""
+test alone; a module's fixture at work on a core as a test is; a ``timing`` test and an
+``exclusive_cpu`` test never at once, two ``timing`` tests at once; the files handed out in the
+order of tests/conftest.py (as pyproject.toml's ``--dist loadfile --no-loadscope-reorder``
+keeps it)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,26 @@ def test_hold():
         out.write(json.dumps([{name!r}, start, time.monotonic()]) + "\\n")
 """
 
+FIXTURE = """
+import json, os, time
+import pytest
+
+@pytest.fixture(scope="module")
+def recorded():
+    start = time.monotonic()
+    time.sleep(1.5)
+    with open(os.environ["SPANS"], "a") as out:
+        out.write(json.dumps([{name!r}, start, time.monotonic()]) + "\\n")
+
+@pytest.mark.cores(0)
+def test_hold(recorded):
+    pass
+"""
+"""A file whose module fixture does the work (as a recorded run shared by a module's tests)."""
+
+MODULE_FIXTURE = "module fixture"
+"""The marker ``spans`` takes for a ``FIXTURE`` file."""
+
 CORES = sorted(os.sched_getaffinity(0))[:2]
 """The two cores the inner runs are held to, so that there are two slots on any machine."""
 
@@ -36,13 +57,18 @@ pytestmark = pytest.mark.skipif(len(CORES) < 2, reason="needs two cores")
 
 
 def spans(tmp_path: Path, *markers: str, workers: int = 0) -> list[tuple[float, float]]:
-    """Run one test per marker ("" for none), each in a file of its own on a worker of its own
-    (or on ``workers`` workers), on two cores, and return when each held its body; on slots and
-    a lock of their own (their TMPDIR), so they do not wait for this suite's tests."""
+    """Run one test per marker ("" for none, ``MODULE_FIXTURE`` for a ``FIXTURE`` file), each
+    in a file of its own on a worker of its own (or on ``workers`` workers), on two cores, and
+    return when each held its body; on slots and a lock of their own (their TMPDIR), so they do
+    not wait for this suite's tests."""
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
     for i, marker in enumerate(markers):
-        decorator = f"@pytest.mark.{marker}" if marker else ""
-        (tmp_path / f"test_{i}.py").write_text(TEST.format(decorator=decorator, name=str(i)))
+        if marker == MODULE_FIXTURE:
+            text = FIXTURE.format(name=str(i))
+        else:
+            decorator = f"@pytest.mark.{marker}" if marker else ""
+            text = TEST.format(decorator=decorator, name=str(i))
+        (tmp_path / f"test_{i}.py").write_text(text)
     record = tmp_path / "spans.jsonl"
     argv = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
     dist = ["-n", str(workers or len(markers)), "--dist", "loadfile", "--no-loadscope-reorder"]
@@ -98,6 +124,15 @@ def test_tests_run_at_once_as_far_as_their_cores_add_up(tmp_path, markers, at_on
 def test_a_test_that_needs_the_machine_runs_alone(tmp_path):
     alone, *others = spans(tmp_path, 'cores("all")', "", "")
     assert all(overlap(alone, span) <= 0 for span in others), (alone, others)
+
+
+def test_a_module_fixture_at_work_holds_a_core(tmp_path):
+    (tmp_path / "beside").mkdir()
+    found = spans(tmp_path / "beside", "", "", MODULE_FIXTURE)
+    assert most_at_once(found) == 2, found
+    (tmp_path / "alone").mkdir()
+    alone, fixture = spans(tmp_path / "alone", 'cores("all")', MODULE_FIXTURE)
+    assert overlap(alone, fixture) <= 0, (alone, fixture)
 
 
 def test_files_go_out_needing_the_machine_first_then_the_longest_first(tmp_path):
