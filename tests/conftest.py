@@ -18,6 +18,11 @@ a core idle, and no test's wall-clock bound meets more load than it was written 
   needs it takes its share, and so beside the shares of two other tests it would be a third
   core's worth of work on two cores.
 
+Tests press Ctrl-C on the processes they start (SIGINT). A suite started where SIGINT is
+ignored (in the background of a script, under ``nohup``) would hand that on to every process it
+starts, whose Ctrl-C would then do nothing; so the suite's processes take SIGINT as a terminal's
+foreground job does.
+
 The suite starts some thousands of Python processes (every ``hil`` command and each node of
 every stack). Where the environment says ``PYTHONDONTWRITEBYTECODE``, each of them would
 compile the project's modules again (a quarter of a second of CPU each); so the processes the
@@ -30,6 +35,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import signal
 import tempfile
 import time
 from collections.abc import Iterator
@@ -45,6 +51,9 @@ if os.environ.pop("PYTHONDONTWRITEBYTECODE", None):
     os.environ.setdefault(
         "PYTHONPYCACHEPREFIX", str(Path(tempfile.gettempdir()) / f"auv-hil-tests-{os.getuid()}.pyc")
     )
+
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 SLOT_POLL_S = 0.02
