@@ -169,18 +169,21 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
         DURATIONS.write_text(json.dumps(dict(rows), indent=1) + "\n")
 
 
-_holding: list[str] = []
-"""What this worker holds a share of the cores for right now (a test, a fixture): one at a time."""
+_holding = False
+"""Whether this worker holds a share of the cores right now (for a test or a fixture)."""
 
 
 @contextmanager
-def _share(count: int, what: str) -> Iterator[None]:
-    """Hold ``count`` slots for ``what``."""
+def _share(count: int) -> Iterator[None]:
+    """Hold ``count`` slots, and say so in ``_holding``."""
+    global _holding
     with ExitStack() as stack:
         take_slots(count, stack)
-        _holding.append(what)
-        stack.callback(_holding.clear)
-        yield
+        _holding = True
+        try:
+            yield
+        finally:
+            _holding = False
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -190,7 +193,7 @@ def pytest_fixture_setup(fixturedef: pytest.FixtureDef, request: pytest.FixtureR
     if fixturedef.scope == "function" or _holding:
         yield
         return
-    with _share(min(SLOTS_PER_CORE, len(core_slots())), fixturedef.argname):
+    with _share(min(SLOTS_PER_CORE, len(core_slots()))):
         yield
 
 
@@ -204,7 +207,7 @@ def _cpu_lock(request: pytest.FixtureRequest) -> Iterator[None]:
     else:
         mode = None
     with ExitStack() as stack:
-        stack.enter_context(_share(wanted_slots(request.node), request.node.nodeid))
+        stack.enter_context(_share(wanted_slots(request.node)))
         if mode is not None:
             fcntl.flock(stack.enter_context(CPU_LOCK.open("a")), mode)
         yield

@@ -23,8 +23,9 @@ import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
 
 from runtime.binding import percentiles
-from runtime.config import RUNTIME_SCHEMA
+from runtime.config import load
 from runtime.executors.realtime import wait_until
+from runtime.node import NS
 
 # the machine to itself: beside two real-time stacks its loop's p99 reached 17-54 ms in some
 # one-second windows (CI, three workers)
@@ -38,7 +39,8 @@ JITTER_P99_BOUND_S = 5e-3
 FLOOR_FACTOR = 3.0
 """On a host that does not, the bound is this many times the host's own floor (the probe's)."""
 
-SPIN_S = RUNTIME_SCHEMA["properties"]["clock"]["properties"]["spin"]["default"]
+SPIN_NS = round(load(DEMO).config["clock"]["spin"] * NS)
+"""How long before a deadline the run's nodes stop sleeping and watch the clock [ns]."""
 
 
 @contextmanager
@@ -53,10 +55,10 @@ def wakeup_floor(period_s: float) -> Iterator[list[float]]:
         k = 0
         while True:
             k += 1
-            deadline = first + round(k * period_s * 1e9)
-            if wait_until(deadline, stop, round(SPIN_S * 1e9)):
+            deadline = first + round(k * period_s * NS)
+            if wait_until(deadline, stop, SPIN_NS):
                 return
-            late.append((time.time_ns() - deadline) / 1e9)
+            late.append((time.time_ns() - deadline) / NS)
 
     thread = threading.Thread(target=probe, name="wakeup-floor", daemon=True)
     thread.start()
