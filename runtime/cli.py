@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import logging
 import math
@@ -36,6 +37,10 @@ if TYPE_CHECKING:
 COMMAND_GROUP = "auv_hil.commands"
 """Entry points that add subcommands: each is called with the subparsers to register on
 (``hil campaign`` from runtime/campaign/command.py, the bridge's tools from nodes/bridge/)."""
+
+STACKS_SIGNAL = signal.SIGUSR1
+"""``kill -USR1 PID`` makes any ``hil`` process (``hil up``, a node, the recorder) print every
+thread's stack on its stderr (a node's: its log) and go on: where a hung one waits."""
 
 PROCESS_COMMANDS = ("node", "record")
 """The commands ``hil up`` starts its processes with. They read no plug-ins: each process
@@ -817,6 +822,7 @@ def main(argv: list[str] | None = None) -> int:
         stream=sys.stderr,
         format="%(asctime)s %(name)s %(levelname)s: %(message)s",
     )
+    faulthandler.register(STACKS_SIGNAL, all_threads=True)
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -19,6 +19,8 @@ from hil_testkit import (
     wait_until_flowing,
 )
 
+from runtime.cli import STACKS_SIGNAL
+
 
 @pytest.mark.slow
 @pytest.mark.cores(0.5)
@@ -100,6 +102,24 @@ def test_echo_gives_up_when_nothing_is_published(tmp_path: Path) -> None:
         up.communicate(timeout=60)
     assert echo.returncode == 1
     assert echo.stdout == ""
+
+
+def test_a_running_stack_prints_its_stacks_on_request_and_goes_on(tmp_path: Path) -> None:
+    port = pick_port()
+    up = run_hil_async(
+        "up", str(DEMO), "--clock", "realtime", "--duration", "60", "--no-record", *listen(port),
+        cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        wait_until_flowing(port)
+        up.send_signal(STACKS_SIGNAL)
+        time.sleep(0.5)
+        assert up.poll() is None, "hil up ended on the stacks signal"
+    finally:
+        up.send_signal(signal.SIGINT)
+        _, stderr = up.communicate(timeout=60)
+    assert "Current thread" in stderr and "in cmd_up" in stderr, stderr[-2000:]
+    assert up.returncode == 130, stderr[-2000:]
 
 
 @pytest.mark.slow

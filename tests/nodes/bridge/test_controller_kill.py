@@ -17,6 +17,7 @@ import pytest
 import yaml
 from bridge_kit import Device, hil_argv
 from hil_testkit import node_pid, pick_port
+from process_kit import interrupt_up
 
 CONFIGS = Path(__file__).resolve().parents[3] / "configs"
 NEUTRAL = [1500, 1500]
@@ -69,8 +70,7 @@ def test_killing_the_controller_zeroes_thrust_at_the_device(tmp_path: Path) -> N
         assert latency <= WATCHDOG + PERIOD
         assert not device.events("disarm", killed), "the watchdog zeroes, it does not disarm"
     finally:
-        up.send_signal(signal.SIGINT)
         try:
-            up.communicate(timeout=60)
+            interrupt_up(up, timeout_s=60)
         finally:
             device.stop()
