@@ -17,7 +17,6 @@ import sys
 import tempfile
 import time
 import traceback
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -795,6 +794,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
 
 def add_plugins(sub: argparse._SubParsersAction) -> None:
     """Register the commands of every installed plug-in (``COMMAND_GROUP`` entry points)."""
+    from importlib.metadata import entry_points
+
     for ep in entry_points(group=COMMAND_GROUP):
         try:
             ep.load()(sub)

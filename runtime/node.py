@@ -12,12 +12,14 @@ import importlib
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from importlib.metadata import EntryPoint, entry_points
-from typing import Any, ClassVar
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from runtime import keys
+
+if TYPE_CHECKING:  # both imported where used: every hil process imports this module, few need them
+    from importlib.metadata import EntryPoint
+
+    import numpy as np
 
 NODE_GROUP = "auv_hil.nodes"
 NS = 1_000_000_000
@@ -106,6 +108,8 @@ class Node:
 
     def rng(self, stream: str) -> np.random.Generator:
         """An independent generator for ``stream``, fixed by the stack seed and node name."""
+        import numpy as np
+
         words = [zlib.crc32(self.name.encode()), zlib.crc32(stream.encode())]
         return np.random.default_rng(np.random.SeedSequence([self.spec.seed, *words]))
 
@@ -147,6 +151,8 @@ class Node:
 def registered_types() -> tuple[EntryPoint, ...]:
     """The node types installed packages register (``auv_hil.nodes`` entry points), read once
     per process: reading them walks every installed distribution."""
+    from importlib.metadata import entry_points
+
     return tuple(entry_points(group=NODE_GROUP))
 
 

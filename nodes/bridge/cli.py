@@ -28,8 +28,8 @@ refusal of an earlier request still on the status does not answer this one."""
 
 
 def add_parsers(subparsers: Any) -> None:
-    """Register the bridge's subcommands on ``hil``'s subparsers."""
-    from nodes.bridge import device_emulator
+    """Register the bridge's subcommands on ``hil``'s subparsers (without importing what
+    runs them: every ``hil`` command that reads the plug-ins pays for what this imports)."""
     from runtime import cli
 
     for name, helptext in (
@@ -50,7 +50,27 @@ def add_parsers(subparsers: Any) -> None:
         p.add_argument("--timeout", type=cli.positive, default=5.0, help="give up after S seconds")
         cli.tool_login_arg(p)
         p.set_defaults(func=cmd_arm if name == "arm" else cmd_estop)
-    device_emulator.add_parser(subparsers)
+    p = subparsers.add_parser(
+        "device-emulator", help="emulate a thruster microcontroller on a pseudo-terminal"
+    )
+    p.add_argument("--pty", action="store_true", required=True, help="serve on a new pty")
+    p.add_argument("--link", help="keep a symlink to the pty's slave at this path")
+    p.add_argument("--log", help="append device events as JSON lines to this file")
+    p.add_argument("--map", default="t200", help="thrust map (shipped name or YAML path)")
+    p.add_argument("--thrusters", type=int, default=2, help="number of thrusters")
+    p.add_argument("--telemetry-rate", type=float, default=50.0, help="[Hz]")
+    p.add_argument("--comm-timeout", type=float, default=0.5, help="firmware watchdog [s]")
+    p.add_argument("--time-constant", type=float, default=0.1, help="shaft speed lag [s]")
+    p.add_argument("--duration", type=float, help="exit after this long [s]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the garbage generator")
+    p.set_defaults(func=cmd_device_emulator)
+
+
+def cmd_device_emulator(args: argparse.Namespace) -> int:
+    """``hil device-emulator``: nodes/bridge/device_emulator.py."""
+    from nodes.bridge import device_emulator
+
+    return device_emulator.cmd_device_emulator(args)
 
 
 def _source() -> str:

@@ -362,24 +362,6 @@ class Emulator:
         self.port.write(bytes(frame))
 
 
-def add_parser(subparsers: Any) -> None:
-    """Register ``hil device-emulator`` (an ``auv_hil.commands`` entry point)."""
-    p = subparsers.add_parser(
-        "device-emulator", help="emulate a thruster microcontroller on a pseudo-terminal"
-    )
-    p.add_argument("--pty", action="store_true", required=True, help="serve on a new pty")
-    p.add_argument("--link", help="keep a symlink to the pty's slave at this path")
-    p.add_argument("--log", help="append device events as JSON lines to this file")
-    p.add_argument("--map", default="t200", help="thrust map (shipped name or YAML path)")
-    p.add_argument("--thrusters", type=int, default=2, help="number of thrusters")
-    p.add_argument("--telemetry-rate", type=float, default=50.0, help="[Hz]")
-    p.add_argument("--comm-timeout", type=float, default=0.5, help="firmware watchdog [s]")
-    p.add_argument("--time-constant", type=float, default=0.1, help="shaft speed lag [s]")
-    p.add_argument("--duration", type=float, help="exit after this long [s]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the garbage generator")
-    p.set_defaults(func=cmd_device_emulator)
-
-
 def cmd_device_emulator(args: argparse.Namespace) -> int:
     emulator = Emulator(args)
 

@@ -18,10 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from nodes.ros2 import mapping
-from runtime.mcap_log import read_messages
 
 WRENCH = "geometry_msgs/msg/WrenchStamped"
 
@@ -82,6 +79,8 @@ def to_wrench(message: Mapping[str, Any], route: mapping.Route, m: Any) -> Any:
 def to_rosbags(msg: Any, typestore: Any) -> Any:
     """An rclpy message as the same message of the rosbags type store (field by field)."""
     cls = type(msg)
+    import numpy as np  # here, not at the top: ``hil`` imports this module for its parser
+
     name = f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
     fields: dict[str, Any] = {}
     for field in cls.get_fields_and_field_types():
@@ -112,6 +111,8 @@ def _config(path: Path) -> dict:
 
 def export(run: Path, out: Path) -> dict[str, int]:
     """Write ``out`` (a rosbag2 folder, MCAP storage) from ``run``; messages per ROS 2 topic."""
+    from runtime.mcap_log import read_messages
+
     try:
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
