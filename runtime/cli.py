@@ -41,6 +41,7 @@ STACKS_SIGNAL = signal.SIGUSR1
 """``kill -USR1 PID`` makes any ``hil`` process (``hil up``, a node, the recorder) print every
 thread's stack on its stderr (a node's: its log) and go on: where a hung one waits."""
 
+
 PROCESS_COMMANDS = ("node", "record")
 """The commands ``hil up`` starts its processes with. They read no plug-ins: each process
 would import every plug-in again (0.1 s of CPU apiece here) and log a broken one's line again,
@@ -812,6 +813,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return build_parser(argv).parse_args(argv)
 
 
+def stacks_on_signal() -> None:
+    """Print every thread's stack on stderr at ``STACKS_SIGNAL`` (not where stderr is no file:
+    ``main`` called in-process by a caller that captures it)."""
+    try:
+        faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True)
+    except (AttributeError, ValueError, OSError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse the command line and run the subcommand. The one error boundary: a failure a user
     can meet is one line on stderr and its exit code (README); a bug is one line and exit 3;
@@ -823,7 +833,7 @@ def main(argv: list[str] | None = None) -> int:
         stream=sys.stderr,
         format="%(asctime)s %(name)s %(levelname)s: %(message)s",
     )
-    faulthandler.register(STACKS_SIGNAL, all_threads=True)
+    stacks_on_signal()
     try:
         return args.func(args)
     except KeyboardInterrupt:
