@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import functools
 import importlib
+import json
+import os
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -16,9 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from runtime import keys
 
-if TYPE_CHECKING:  # both imported where used: every hil process imports this module, few need them
-    from importlib.metadata import EntryPoint
-
+if TYPE_CHECKING:  # imported where used: every hil process imports this module, few use it
     import numpy as np
 
 NODE_GROUP = "auv_hil.nodes"
@@ -147,27 +147,37 @@ class Node:
         """Release what the node holds (hardware links, files); called once at shutdown."""
 
 
+TYPES_ENV = "HIL_NODE_TYPES"
+"""What ``hil up`` hands the processes it starts: the registered node types it read (JSON, name
+-> ``module:Class``), so that each does not walk every installed distribution again."""
+
+
 @functools.cache
-def registered_types() -> tuple[EntryPoint, ...]:
-    """The node types installed packages register (``auv_hil.nodes`` entry points), read once
-    per process: reading them walks every installed distribution."""
+def registered_types() -> dict[str, str]:
+    """The node types installed packages register (``auv_hil.nodes`` entry points: name ->
+    ``module:Class``, the first of a name), read once per process, or handed down by ``hil up``
+    (``TYPES_ENV``): reading them walks every installed distribution (50-100 ms)."""
+    handed = os.environ.get(TYPES_ENV)
+    if handed:
+        return json.loads(handed)
     from importlib.metadata import entry_points
 
-    return tuple(entry_points(group=NODE_GROUP))
+    found: dict[str, str] = {}
+    for ep in entry_points(group=NODE_GROUP):
+        found.setdefault(ep.name, ep.value)
+    return found
 
 
 def resolve_type(type_name: str) -> type[Node]:
     """The Node class for ``type_name``: a registered name, or ``package.module:Class``."""
-    if ":" in type_name:
-        module_name, _, class_name = type_name.partition(":")
-        module = importlib.import_module(module_name)
-        cls = getattr(module, class_name, None)
-    else:
-        found = [ep for ep in registered_types() if ep.name == type_name]
-        if not found:
-            known = sorted(ep.name for ep in registered_types())
-            raise LookupError(f"unknown node type {type_name!r} (registered: {known})")
-        cls = found[0].load()
+    target = type_name if ":" in type_name else registered_types().get(type_name)
+    if target is None:
+        known = sorted(registered_types())
+        raise LookupError(f"unknown node type {type_name!r} (registered: {known})")
+    module_name, _, attribute = target.partition(":")
+    cls: Any = importlib.import_module(module_name)
+    for part in attribute.split("."):
+        cls = getattr(cls, part, None)
     if not (isinstance(cls, type) and issubclass(cls, Node)):
         raise LookupError(f"{type_name!r} is not a Node class")
     return cls

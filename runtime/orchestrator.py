@@ -64,7 +64,7 @@ from runtime.executors import (
     realtime,
 )
 from runtime.health import Health, NodeHealth
-from runtime.node import NS
+from runtime.node import NS, TYPES_ENV, registered_types
 from runtime.process import query_info
 from runtime.recorder import RECORDER, Recorder, room_warning
 from runtime.schema import Check, Invalid, compile_schema
@@ -301,7 +301,8 @@ class Orchestrator:
     def _spawn(self, name: str, argv: list[str]) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{name}.log"
-        env = {**CHILD_ENV_DEFAULTS, **os.environ, "PYTHONUNBUFFERED": "1", **lifeline.env()}
+        env = {**CHILD_ENV_DEFAULTS, **os.environ, "PYTHONUNBUFFERED": "1", **lifeline.env(),
+               TYPES_ENV: json.dumps(registered_types())}  # fmt: skip
         env.update(self.options.extra_env)
         with open(log_path, "wb") as out:
             popen = subprocess.Popen(
