@@ -7,14 +7,17 @@ MCAP files read back with the ``mcap`` library. Each whole-stack run gets its ow
 from __future__ import annotations
 
 import collections
+import contextlib
 import hashlib
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,6 +146,34 @@ def wait_until_flowing(port: int, key: str = "hil/demo/signal/filtered", timeout
     """Block until ``key`` carries a message on the router at ``port``: the stack is running."""
     with raw_client(port) as session:
         assert wait_for_sample(session, key, timeout=timeout) is not None, f"nothing on {key}"
+
+
+@dataclass
+class LiveDemo:
+    """A running ``hil up demo`` (``live_demo``); its output once it has stopped."""
+
+    up: subprocess.Popen
+    port: int
+    stdout: str = ""
+    stderr: str = ""
+
+
+@contextlib.contextmanager
+def live_demo(folder: Path) -> Iterator[LiveDemo]:
+    """``hil up demo`` in real time (60 s at most, not recorded) on a free port, flowing; Ctrl-C'd
+    on leaving, its output and exit code kept."""
+    port = pick_port()
+    up = run_hil_async(
+        "up", str(DEMO), "--clock", "realtime", "--duration", "60", "--no-record", *listen(port),
+        cwd=folder,
+    )  # fmt: skip
+    run = LiveDemo(up, port)
+    try:
+        wait_until_flowing(port)
+        yield run
+    finally:
+        up.send_signal(signal.SIGINT)
+        run.stdout, run.stderr = up.communicate(timeout=60)
 
 
 def raw_client(port: int, timeout: float = 20.0):

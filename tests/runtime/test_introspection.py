@@ -12,6 +12,7 @@ import pytest
 from hil_testkit import (
     DEMO,
     listen,
+    live_demo,
     pick_port,
     read_mcap,
     run_hil,
@@ -105,21 +106,12 @@ def test_echo_gives_up_when_nothing_is_published(tmp_path: Path) -> None:
 
 
 def test_a_running_stack_prints_its_stacks_on_request_and_goes_on(tmp_path: Path) -> None:
-    port = pick_port()
-    up = run_hil_async(
-        "up", str(DEMO), "--clock", "realtime", "--duration", "60", "--no-record", *listen(port),
-        cwd=tmp_path,
-    )  # fmt: skip
-    try:
-        wait_until_flowing(port)
-        up.send_signal(STACKS_SIGNAL)
+    with live_demo(tmp_path) as run:
+        run.up.send_signal(STACKS_SIGNAL)
         time.sleep(0.5)
-        assert up.poll() is None, "hil up ended on the stacks signal"
-    finally:
-        up.send_signal(signal.SIGINT)
-        _, stderr = up.communicate(timeout=60)
-    assert "Current thread" in stderr and "in cmd_up" in stderr, stderr[-2000:]
-    assert up.returncode == 130, stderr[-2000:]
+        assert run.up.poll() is None, "hil up ended on the stacks signal"
+    assert "Current thread" in run.stderr and "in cmd_up" in run.stderr, run.stderr[-2000:]
+    assert run.up.returncode == 130, run.stderr[-2000:]
 
 
 @pytest.mark.slow

@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from hil_testkit import DEMO, children_of, listen, pick_port, run_hil_async, wait_until_flowing
+from hil_testkit import children_of, live_demo
 
 from runtime.node import NODE_GROUP, TYPES_ENV
 
@@ -45,19 +44,10 @@ def test_a_process_without_them_reads_the_entry_points() -> None:
 
 
 def test_hil_up_hands_its_node_processes_the_types_it_read(tmp_path: Path) -> None:
-    port = pick_port()
-    up = run_hil_async(
-        "up", str(DEMO), "--clock", "realtime", "--duration", "60", "--no-record", *listen(port),
-        cwd=tmp_path,
-    )  # fmt: skip
-    try:
-        wait_until_flowing(port)
-        key, handed = f"{TYPES_ENV}=".encode(), []
-        for pid in children_of(up.pid):
+    key, handed = f"{TYPES_ENV}=".encode(), []
+    with live_demo(tmp_path) as run:
+        for pid in children_of(run.up.pid):
             environ = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
             handed += [json.loads(v[len(key) :]) for v in environ if v.startswith(key)]
-    finally:
-        up.send_signal(signal.SIGINT)
-        up.communicate(timeout=60)
     assert len(handed) == 3  # source, filter, sink
     assert all(types == installed() for types in handed), handed
