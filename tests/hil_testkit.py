@@ -161,11 +161,12 @@ class LiveDemo:
 @contextlib.contextmanager
 def live_demo(folder: Path) -> Iterator[LiveDemo]:
     """``hil up demo`` in real time (60 s at most, not recorded) on a free port, flowing; Ctrl-C'd
-    on leaving, its output and exit code kept."""
+    on leaving, its output and exit code kept. The sink's ``stop_after`` (10 s in the demo) is
+    raised past the duration, so that a slow start on a loaded host does not end the run first."""
     port = pick_port()
     up = run_hil_async(
         "up", str(DEMO), "--clock", "realtime", "--duration", "60", "--no-record", *listen(port),
-        cwd=folder,
+        "--set", "nodes.sink.stop_after=1000", cwd=folder,
     )  # fmt: skip
     run = LiveDemo(up, port)
     try:
