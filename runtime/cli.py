@@ -495,7 +495,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
     from runtime import keys
 
     key = args.key if args.key.startswith(keys.ROOT + "/") else keys.data(args.vehicle, args.key)
-    samples: queue.SimpleQueue = queue.SimpleQueue()
+    samples: queue.Queue = queue.Queue()  # read with a timeout: Orchestrator.requests
     with _tool_session(args) as session:
         sub = session.declare_subscriber(
             key, lambda s: samples.put((str(s.key_expr), s.payload.to_bytes()))

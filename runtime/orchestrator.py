@@ -192,13 +192,20 @@ class Orchestrator:
         self.faults: queue.SimpleQueue = queue.SimpleQueue()
         self._inject_pubs: dict[str, zenoh.Publisher] = {}
         self.session: zenoh.Session | None = None
-        self.acks: queue.SimpleQueue = queue.SimpleQueue()
+        self.acks: queue.Queue = queue.Queue()
+        """Nodes' acknowledgements, awaited with a timeout in the main thread at shutdown: a
+        ``queue.Queue`` (as ``requests``), never a ``SimpleQueue`` there."""
         self.recording_news: queue.SimpleQueue = queue.SimpleQueue()
         """The recorder's word on its recording while the run goes on (``_on_ack``)."""
         self.markers = lockstep.MarkerInbox()
         self.frontier = lockstep.Frontier({name: i for i, name in enumerate(stack.nodes)})
         """Lockstep: every node's progress as the markers tell it."""
-        self.requests: queue.SimpleQueue = queue.SimpleQueue()
+        self.requests: queue.Queue = queue.Queue()
+        """Nodes' stop requests, awaited with a timeout by the main loop where Ctrl-C lands. A
+        ``queue.Queue``: ``SimpleQueue.get(timeout)`` interrupted by a signal after its deadline
+        waits on until the next put (CPython 3.11), so a Ctrl-C at the wrong moment of the wait
+        left ``hil up`` waiting forever, its interrupt set and never looked at
+        (tests/runtime/test_signal_waits.py)."""
         self.interrupted = threading.Event()
         self._argv: dict[str, list[str]] = {}
         self.children: dict[str, Child] = {}

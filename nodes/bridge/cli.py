@@ -107,7 +107,7 @@ def publish_until(
 
     zenoh_section, vehicle = _target(args)
     registry = Registry()
-    statuses: queue.SimpleQueue = queue.SimpleQueue()
+    statuses: queue.Queue = queue.Queue()  # read with a timeout: Orchestrator.requests
     last: dict | None = None
     with tool_client(transport.as_tool(zenoh_section), args.connect) as s:
         sub = s.declare_subscriber(

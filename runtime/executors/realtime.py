@@ -244,7 +244,7 @@ def run(host: ProcessHost) -> int:
 
 
 def follow(
-    info: dict, duration: float | None, requests: queue.SimpleQueue, watch: Watch
+    info: dict, duration: float | None, requests: queue.Queue, watch: Watch
 ) -> tuple[int, str, float]:
     """``hil up``'s side of a real-time run: set the epoch (``info``), then watch until the
     duration, a node's stop request (``requests``), a death that ends the run or an interrupt;
