@@ -208,6 +208,8 @@ class Orchestrator:
         (tests/runtime/test_signal_waits.py)."""
         self.interrupted = threading.Event()
         self._argv: dict[str, list[str]] = {}
+        self._types = json.dumps(registered_types())
+        """The registered node types, handed to every process this starts (``TYPES_ENV``)."""
         self.children: dict[str, Child] = {}
         self.status = StatusBoard(
             list(stack.nodes), period=options.status_period, duration=options.duration
@@ -309,7 +311,7 @@ class Orchestrator:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         log_path = self.log_dir / f"{name}.log"
         env = {**CHILD_ENV_DEFAULTS, **os.environ, "PYTHONUNBUFFERED": "1", **lifeline.env(),
-               TYPES_ENV: json.dumps(registered_types())}  # fmt: skip
+               TYPES_ENV: self._types}  # fmt: skip
         env.update(self.options.extra_env)
         with open(log_path, "wb") as out:
             popen = subprocess.Popen(
