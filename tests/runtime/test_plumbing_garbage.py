@@ -14,7 +14,9 @@ GARBAGE = [b"not json", b"[1, 2]", b'{"final": "x"}', b'{"seqs": {"signal/raw": 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+@pytest.mark.parametrize(
+    "clock", ["lockstep", pytest.param("realtime", marks=pytest.mark.cores(0.5))]
+)  # a real-time demo stack mostly waits (0.3 cores); a lockstep one runs flat out
 def test_garbage_on_control_keys_is_dropped(tmp_path: Path, clock: str) -> None:
     port = pick_port()
     duration = "6" if clock == "realtime" else "300"  # lockstep: several seconds of wall time

@@ -47,8 +47,11 @@ def test_a_bad_name_or_scenario_is_a_sentence_and_exit_2(tmp_path, argv, words):
 def fresh_venv(folder: Path) -> Path:
     """A new virtual environment that sees this one's packages (auv-hil and its dependencies)
     through a .pth file, so that installing a package into it with ``--no-deps`` fetches
-    nothing but its build backend; its python."""
-    subprocess.run([sys.executable, "-m", "venv", str(folder)], check=True, timeout=120)
+    nothing but its build backend; its python. Made without pip of its own (installing pip into
+    it is 8 s of CPU): this environment's pip installs into it (``pip --python``)."""
+    subprocess.run(
+        [sys.executable, "-m", "venv", "--without-pip", str(folder)], check=True, timeout=120
+    )
     python = folder / "bin" / "python"
     purelib = subprocess.run(
         [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
@@ -65,7 +68,8 @@ def test_the_package_installs_runs_and_is_judged_in_a_fresh_venv(tmp_path):
     assert run_hil("new", "node", "my_pid", "--dir", "pkg", cwd=tmp_path).returncode == 0
     python = fresh_venv(tmp_path / "venv")
     install = subprocess.run(  # auv-hil is there already: pip fetches only the build backend
-        [str(python), "-m", "pip", "install", "-q", "--no-deps", "-e", "pkg"],
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+         "-e", "pkg"],
         cwd=tmp_path, capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     if install.returncode != 0 and "No matching distribution found for setuptools" in (
