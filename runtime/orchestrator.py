@@ -557,6 +557,10 @@ class Orchestrator:
             stop_pub.put(b"{}")
         finals: dict[str, dict] = {}
         nodes = {n for n, c in self.children.items() if n != RECORDER and c.popen.poll() is None}
+        if not self.info["started"]:  # the start failed: no step to finish, no final ack to come
+            for name in nodes:
+                self.children[name].popen.terminate()  # a node stops cleanly on SIGTERM
+            nodes = set()
         deadline = time.monotonic() + 5.0
         while nodes - set(finals) and time.monotonic() < deadline:
             try:
@@ -579,8 +583,13 @@ class Orchestrator:
         for ack in finals.values():
             expect.update(ack["seqs"])
         if self.record is not None and RECORDER in self.children:
-            finish_pub.put(json.dumps({"expect": expect, "timeout": 10.0}))
             deadline = time.monotonic() + 15.0
+            recorder = self.children[RECORDER].popen
+            while RECORDER not in self.health.alive and recorder.poll() is None:
+                if time.monotonic() >= deadline:  # its token comes after its finish subscriber:
+                    break  # a finish sent before it would be lost (a start that failed early)
+                time.sleep(0.02)
+            finish_pub.put(json.dumps({"expect": expect, "timeout": 10.0}))
             while time.monotonic() < deadline:
                 try:
                     name, data = self.acks.get(timeout=0.1)
@@ -592,16 +601,15 @@ class Orchestrator:
                 if name == RECORDER and ack.get("final"):
                     details["recorder"] = ack
                     break
-        for child in self.children.values():
-            try:
-                child.popen.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                child.popen.terminate()
+        for grace_s, then in ((5.0, subprocess.Popen.terminate), (2.0, subprocess.Popen.kill)):
+            deadline = time.monotonic() + grace_s  # one grace for all, not one each
+            for child in self.children.values():
                 try:
-                    child.popen.wait(timeout=2.0)
+                    child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    child.popen.kill()
-                    child.popen.wait()
+                    then(child.popen)
+        for child in self.children.values():
+            child.popen.wait()
         if self.recorder is not None:
             details["recorder"] = self.recorder.close(expect, timeout=5.0)
         details["exit_codes"] = {n: c.popen.returncode for n, c in self.children.items()}

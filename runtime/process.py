@@ -45,12 +45,21 @@ stepping thread takes them before its steps, and in lockstep whenever it wakes w
 at 50 Hz, over 20 minutes of a stalled process."""
 
 
-def query_info(session: zenoh.Session, vehicle: str, until_started: bool, timeout: float) -> dict:
+def query_info(
+    session: zenoh.Session,
+    vehicle: str,
+    until_started: bool,
+    timeout: float,
+    stop: threading.Event | None = None,
+) -> dict | None:
     """Ask the orchestrator for the clock (mode, epoch, warp); wait until it answers (NoClock
-    after ``timeout`` [s])."""
+    after ``timeout`` [s]) or ``stop`` is set (None: told to stop before the start, as the
+    orchestrator does when the start failed)."""
     deadline = time.monotonic() + timeout
     key = keys.clock(vehicle, "info")
     while time.monotonic() < deadline:
+        if stop is not None and stop.is_set():
+            return None
         for reply in session.get(key, timeout=1.0):
             if reply.ok is not None:
                 info = json.loads(reply.ok.payload.to_bytes())

@@ -406,8 +406,10 @@ def run_recorder(stack: Stack, path: Path, connect: list[str] | None = None) -> 
                 stack.vehicle,
                 until_started=True,
                 timeout=stack.config["clock"]["start_timeout"],
+                stop=recorder.done,
             )
-        recorder.start(info)
+        if info is not None:  # None: finished before the start (the start failed)
+            recorder.start(info)
 
         def on_term(signum: int, frame: Any) -> None:
             stop = json.dumps({"expect": {}, "timeout": 0}).encode()

@@ -359,10 +359,13 @@ def run(host: ProcessHost) -> int:
     timeout = host.stack.config["clock"]["start_timeout"]
     while not host.stop.is_set():
         try:
-            host.info = query_info(host.session, host.vehicle, until_started=True, timeout=timeout)
-            break
+            info = query_info(host.session, host.vehicle, True, timeout, stop=host.stop)
         except TimeoutError:
             log.warning("%s: the orchestrator has not started the run yet", host.name)
+            continue
+        if info is not None:  # None: stopped before the start
+            host.info = info
+        break
     return loop.run()
 
 

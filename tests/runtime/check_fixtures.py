@@ -8,7 +8,6 @@ meets exactly the fault a test names and nothing else.
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -17,9 +16,6 @@ import yaml
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.writer import CompressionType, Writer
-
-from nodes.controller import Controller
-from runtime.node import NodeSpec
 
 REPO = Path(__file__).resolve().parents[2]
 SPECS = REPO / "configs" / "specs"
@@ -93,24 +89,3 @@ def check_json(path: Path, spec: Path, run_hil: Callable, cwd: Path) -> tuple[in
     """``hil check --json`` of ``path``: exit code and the parsed report."""
     result = run_hil("check", str(path), "--spec", str(spec), "--json", cwd=cwd)
     return result.returncode, json.loads(result.stdout)
-
-
-class SlowController(Controller):
-    """The controller with ``busy`` wall seconds of extra work per step: a node too slow for
-    its rate (a test fixture: the real nodes never read the wall clock)."""
-
-    PARAMS = {
-        **Controller.PARAMS,
-        "properties": {
-            **Controller.PARAMS["properties"],
-            "busy": {"type": "number", "minimum": 0, "default": 0.06},
-        },
-    }
-
-    def __init__(self, spec: NodeSpec) -> None:
-        super().__init__(spec)
-        self.busy = float(self.params["busy"])
-
-    def step(self, t: float, inputs: Mapping[str, dict | None]) -> dict[str, dict]:
-        time.sleep(self.busy)
-        return super().step(t, inputs)

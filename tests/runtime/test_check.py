@@ -212,7 +212,7 @@ def test_slowed_node_breaks_its_rate_bound(tmp_path, monkeypatch) -> None:
         "--status-period",
         "100",
         "--set",
-        "nodes.controller.type=check_fixtures:SlowController",
+        "nodes.controller.type=node_fixtures:SlowController",
         *listen(pick_port()),
         cwd=tmp_path,
     )

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import signal
+import time
+from pathlib import Path
 
 import pytest
 from hil_testkit import (
@@ -18,9 +20,11 @@ from hil_testkit import (
     run_hil,
     wait_until_flowing,
 )
+from mcap.reader import make_reader
 
 from runtime.config import PER_NODE, ConfigError, load, per_node
 from runtime.demo import Filter
+from runtime.executors import EXIT_RUNTIME
 from runtime.node import NodeSpec
 
 PLACE = {"zenoh.listen": ["tcp/127.0.0.1:1"]}
@@ -118,3 +122,28 @@ def test_a_killed_group_reports_each_node_and_restarts_as_one(tmp_path, port):
     for node in ("source", "filter"):
         assert ("died", node) in events and ("back", node) in events, events
         assert events.index(("died", node)) < events.index(("back", node))
+
+
+@pytest.mark.slow
+@pytest.mark.timing
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_node_that_dies_before_it_is_ready_fails_the_start_at_once(
+    tmp_path, port, monkeypatch, clock
+):
+    """``hil up`` names the node and its exit code, stops the other nodes at once (they wait
+    for a start that will not come) and the recorder closes its file. (The nodes had 5 s each
+    to stop by themselves, one after the other, and the recorder, not yet listening when told
+    to finish, 15 s: 20 s for the demo's three nodes, 26 s for the way-point stack.)"""
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), str(REPO)]))
+    record = tmp_path / "run.mcap"
+    started = time.monotonic()
+    done = run_hil(
+        "up", str(DEMO), "--clock", clock, "--duration", "30", "--record", str(record),
+        "--set", "nodes.filter.type=node_fixtures:DiesAtStart", *listen(port), cwd=tmp_path,
+    )  # fmt: skip
+    took = time.monotonic() - started
+    assert done.returncode == EXIT_RUNTIME, done.stdout + done.stderr
+    assert "filter exited with code 7 before it was ready" in done.stdout, done.stdout
+    assert took < 8.0, f"hil up took {took:.1f} s to give up a start that failed"
+    with record.open("rb") as stream:  # closed with its summary: nothing was recorded
+        assert make_reader(stream).get_summary().statistics.message_count == 0
