@@ -15,7 +15,7 @@ from runtime.executors import EXIT_RUNTIME
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.cores(0.5)
+@pytest.mark.cores(0)  # the run waits on a frozen node (0.10 cores)
 def test_a_frozen_node_is_named_after_the_step_timeout(tmp_path, port):
     up = LiveHil(
         "up", str(DEMO), "--clock", "lockstep", "--duration", "3000", "--no-record",

@@ -111,7 +111,7 @@ def test_each_client_logs_in_as_itself_with_its_password_from_the_file(secrets_d
         transport.session_config(zsec, "client", connect=["tls/127.0.0.1:1"])
 
 
-@pytest.mark.cores(0.5)
+@pytest.mark.cores(0)  # five refused logins, each waited out (0.01 cores)
 def test_wrong_password_no_password_and_plain_tcp_are_refused(secrets_dir, port):
     zsec = secure_stack(secrets_dir, port).config["zenoh"]
     ca, pw = secrets_dir.ca, secrets_dir.passwords

@@ -69,6 +69,7 @@ def run_up(path: Path, folder: Path, arm: bool) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
+@pytest.mark.cores(0.5)  # a real-time stack on an emulated serial line (0.55 cores)
 def test_short_positioning_completes_on_the_serial_bridge_as_emulated(tmp_path):
     device = Device(tmp_path)
     with ThreadPoolExecutor(1) as beside:  # the two real-time runs at once: each mostly waits

@@ -9,7 +9,7 @@ from bridge_kit import Device, Driver, bridge_stack
 
 from nodes.bridge.thrustmap import ThrustMap
 
-pytestmark = pytest.mark.cores(0.5)  # the device and the bridge wait on a serial line (0.06 cores)
+pytestmark = pytest.mark.cores(0)  # the device and the bridge wait on a serial line (0.06 cores)
 
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
 
