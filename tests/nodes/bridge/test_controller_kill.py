@@ -45,6 +45,7 @@ def hil_serial_stack(folder: Path, link: Path) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.timing  # a bound of 140 ms from the kill to neutral at the device
+@pytest.mark.cores("all")  # exact to the period: 141.0-141.8 ms beside two busy cores or in CI
 def test_killing_the_controller_zeroes_thrust_at_the_device(tmp_path: Path) -> None:
     device = Device(tmp_path)
     path = hil_serial_stack(tmp_path, device.link)
