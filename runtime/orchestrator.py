@@ -561,6 +561,9 @@ class Orchestrator:
             for name in nodes:
                 self.children[name].popen.terminate()  # a node stops cleanly on SIGTERM
             nodes = set()
+        for name in {self.process_of.get(n) for n in self.frontier.stalled} & nodes:
+            self.children[name].popen.kill()  # hung or frozen past clock.step_timeout: it would
+            nodes.discard(name)  # send no final ack, and a frozen one takes no SIGTERM
         deadline = time.monotonic() + 5.0
         while nodes - set(finals) and time.monotonic() < deadline:
             try:

@@ -137,6 +137,8 @@ class Frontier:
     seqs: dict[str, int] = field(default_factory=dict)
     stop: Stop | None = None
     done: set[str] = field(default_factory=set)
+    stalled: list[str] = field(default_factory=list)
+    """The nodes a run ended waiting for, ``clock.step_timeout`` after the last news."""
 
     def __post_init__(self) -> None:
         self.through = {name: -1 for name in self.order}
@@ -432,6 +434,7 @@ def follow(
             }
             due = min(waiting.values(), default=0)
             late = sorted(n for n, next_t in waiting.items() if next_t == due)
+            frontier.stalled = late
             return (
                 EXIT_RUNTIME,
                 f"t = {due / NS:g} s: no step from {late} within {step_timeout:g} s",
