@@ -8,9 +8,9 @@ a core idle, and no test's wall-clock bound meets more load than it was written 
   says: ``cores(0.5)`` for one that mostly waits (two of them and one ordinary test run at
   once), ``cores("all")`` for a bound that needs the machine to itself, ``cores(0)`` for none.
   The shares are lock files in the temporary folder, two a core. So a ``timing`` test meets
-  at most one core's worth of other tests, as it did when the suite ran on two workers (two
-  beside the bridge's ``timing`` tests, which wait on their peers and say ``cores(0)``: their
-  bounds held beside two and three busy loops on the two cores);
+  at most one core's worth of other tests, as it did when the suite ran on two workers (one and
+  a half beside the bridge's ``timing`` tests, which wait on their peers and say ``cores(0.5)``:
+  their bounds held beside two and three busy loops on the two cores);
 - tests that measure time and tests that load the CPU with ``SCHED_FIFO`` stacks never run at
   the same moment: a ``timing`` test holds a shared lock on one more file, an
   ``exclusive_cpu`` test holds it exclusively, so they wait for each other and nothing else

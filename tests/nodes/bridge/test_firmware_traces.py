@@ -13,7 +13,7 @@ from bridge_kit import free_udp_port
 from firmware_trace import SCENARIOS, TRACES, compared, run
 from pymavlink import mavutil
 
-pytestmark = pytest.mark.cores(0)  # the peer and the bridge wait on 50 Hz loops (0.12 cores)
+pytestmark = pytest.mark.cores(0.5)  # the peer and the bridge wait on 50 Hz loops (0.12 cores)
 
 RECORDED = sorted(TRACES.glob("*.json"))
 NEUTRAL_TOLERANCE_S = 0.06

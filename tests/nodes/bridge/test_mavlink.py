@@ -10,7 +10,7 @@ from bridge_kit import PREARM, Driver, bridge_stack, free_udp_port
 
 from nodes.bridge.thrustmap import ThrustMap
 
-pytestmark = pytest.mark.cores(0)  # the peer and the bridge wait on 50 Hz loops (0.14 cores)
+pytestmark = pytest.mark.cores(0.5)  # the peer and the bridge wait on 50 Hz loops (0.14 cores)
 
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
 

@@ -9,7 +9,9 @@ from bridge_kit import Device, Driver, bridge_stack
 
 from nodes.bridge.thrustmap import ThrustMap
 
-pytestmark = pytest.mark.cores(0)  # the device and the bridge wait on a serial line (0.06 cores)
+# the device and the bridge wait on a serial line (0.06 cores), but with no share at all the
+# device emulator was once starved for 1.2 s beside two loaded cores (a write timeout on the pty)
+pytestmark = pytest.mark.cores(0.5)
 
 MAP = ThrustMap.from_config({"map": "t200", "scale": 30.0})
 
