@@ -361,7 +361,9 @@ def run(host: ProcessHost) -> int:
     timeout = host.stack.config["clock"]["start_timeout"]
     while not host.stop.is_set():
         try:
-            info = query_info(host.session, host.vehicle, True, timeout, stop=host.stop)
+            info = query_info(
+                host.session, host.vehicle, until_started=True, timeout=timeout, stop=host.stop
+            )
         except TimeoutError:
             log.warning("%s: the orchestrator has not started the run yet", host.name)
             continue

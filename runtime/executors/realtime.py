@@ -235,7 +235,9 @@ def run(host: ProcessHost) -> int:
     """Say ready, wait for the epoch, run the process's nodes until told to stop."""
     host.declare_tokens()
     timeout = host.stack.config["clock"]["start_timeout"]
-    info = query_info(host.session, host.vehicle, True, timeout, stop=host.stop)
+    info = query_info(
+        host.session, host.vehicle, until_started=True, timeout=timeout, stop=host.stop
+    )
     if info is None:  # stopped before the start: nothing ran, nothing to acknowledge
         return EXIT_OK
     host.info = info

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 from hil_testkit import pick_port, read_mcap, stack_runs
@@ -13,6 +14,15 @@ from netns_kit import Pair, make_pair, remove, skip_reason
 def port() -> int:
     """A distinct free port per test, for ``--listen tcp/127.0.0.1:PORT``."""
     return pick_port()
+
+
+@pytest.fixture
+def node_fixtures(monkeypatch) -> str:
+    """``node_fixtures`` (beside this file) importable by the processes a test starts; its name,
+    for ``--set nodes.NAME.type=node_fixtures:CLASS``."""
+    here = Path(__file__).resolve().parent
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(here), str(here.parents[1])]))
+    return "node_fixtures"
 
 
 @pytest.fixture(scope="session")

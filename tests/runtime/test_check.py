@@ -12,7 +12,6 @@ import json
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
 from check_fixtures import (
@@ -197,9 +196,8 @@ def test_killed_node_fails_by_name(tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_slowed_node_breaks_its_rate_bound(tmp_path, monkeypatch) -> None:
+def test_slowed_node_breaks_its_rate_bound(tmp_path, node_fixtures) -> None:
     path = tmp_path / "slow.mcap"
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), str(REPO)]))
     up = LiveHil(
         "up",
         SCENARIO,
@@ -212,7 +210,7 @@ def test_slowed_node_breaks_its_rate_bound(tmp_path, monkeypatch) -> None:
         "--status-period",
         "100",
         "--set",
-        "nodes.controller.type=node_fixtures:SlowController",
+        f"nodes.controller.type={node_fixtures}:SlowController",
         *listen(pick_port()),
         cwd=tmp_path,
     )

@@ -18,6 +18,7 @@ from runtime.executors import EXIT_RUNTIME
 pytestmark = pytest.mark.slow
 
 
+@pytest.mark.timing  # the end within 8 s of the freeze
 @pytest.mark.cores(0)  # the run waits on a frozen node (0.10 cores)
 def test_a_frozen_node_is_named_after_the_step_timeout(tmp_path, port):
     up = LiveHil(

@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
 from hil_testkit import (
@@ -128,18 +127,17 @@ def test_a_killed_group_reports_each_node_and_restarts_as_one(tmp_path, port):
 @pytest.mark.timing
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_a_node_that_dies_before_it_is_ready_fails_the_start_at_once(
-    tmp_path, port, monkeypatch, clock
+    tmp_path, port, node_fixtures, clock
 ):
     """``hil up`` names the node and its exit code, stops the other nodes at once (they wait
     for a start that will not come) and the recorder closes its file. (The nodes had 5 s each
     to stop by themselves, one after the other, and the recorder, not yet listening when told
     to finish, 15 s: 20 s for the demo's three nodes, 26 s for the way-point stack.)"""
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(Path(__file__).parent), str(REPO)]))
     record = tmp_path / "run.mcap"
     started = time.monotonic()
     done = run_hil(
         "up", str(DEMO), "--clock", clock, "--duration", "30", "--record", str(record),
-        "--set", "nodes.filter.type=node_fixtures:DiesAtStart", *listen(port), cwd=tmp_path,
+        "--set", f"nodes.filter.type={node_fixtures}:DiesAtStart", *listen(port), cwd=tmp_path,
     )  # fmt: skip
     took = time.monotonic() - started
     assert done.returncode == EXIT_RUNTIME, done.stdout + done.stderr
