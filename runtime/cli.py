@@ -442,12 +442,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return run(Path(args.run), options)
 
 
-def tool_client(section: dict, connect: str | None) -> zenoh.Session:
+def tool_client(
+    section: dict, connect: str | None, wait: float = TOOL_CONNECT_TIMEOUT_S
+) -> zenoh.Session:
     """A tool's client session on the stack's router (or ``--connect``), giving up after
-    TOOL_CONNECT_TIMEOUT_S (or ``HIL_CONNECT_TIMEOUT``) with one line saying where it looked."""
+    ``wait`` [s] (or ``HIL_CONNECT_TIMEOUT``) with one line saying where it looked."""
     from runtime import transport
 
-    timeout = transport.connect_timeout(TOOL_CONNECT_TIMEOUT_S)
+    timeout = transport.connect_timeout(wait)
     return transport.client(section, _csv(connect), timeout=timeout)
 
 

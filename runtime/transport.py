@@ -328,7 +328,8 @@ def _refusal(conf: Mapping[str, Any], connect: list[str], credentials: str | Non
         )
     return SessionError(
         f"something at {endpoint} accepted the connection but no Zenoh session opened within "
-        f"{timeout:g} s: not a router, or one that wants TLS or a login"
+        f"{timeout:g} s: not a router, one that wants TLS or a login, or one that was still "
+        "starting (wait longer with HIL_CONNECT_TIMEOUT=SECONDS)"
     )
 
 

@@ -99,23 +99,25 @@ def publish_until(
 ) -> int:
     """Publish ``payload`` on ``topic`` every REPEAT_S until ``confirmed(status)`` is true for a
     ``bridge/status`` message (exit 0), ``refused(status)`` is (exit 1, from REFUSAL_AFTER_S on),
-    or ``args.timeout`` passes (exit 1). Tools may read wall time: the stamp is the wall clock,
-    which is the run clock of a real-time run."""
+    or ``args.timeout`` passes (exit 1). The timeout covers the wait for the router too (at
+    least the tools' own): ``hil arm`` started beside ``hil up`` waits for it to come up. Tools
+    may read wall time: the stamp is the wall clock, which is the run clock of a real-time run."""
     from runtime import keys, transport
-    from runtime.cli import tool_client
+    from runtime.cli import TOOL_CONNECT_TIMEOUT_S, tool_client
     from runtime.codec import Registry
 
     zenoh_section, vehicle = _target(args)
     registry = Registry()
     statuses: queue.Queue = queue.Queue()  # read with a timeout: Orchestrator.requests
     last: dict | None = None
-    with tool_client(transport.as_tool(zenoh_section), args.connect) as s:
+    deadline = time.monotonic() + args.timeout
+    wait = max(args.timeout, TOOL_CONNECT_TIMEOUT_S)
+    with tool_client(transport.as_tool(zenoh_section), args.connect, wait) as s:
         sub = s.declare_subscriber(
             keys.data(vehicle, "bridge/status"), lambda x: statuses.put(x.payload.to_bytes())
         )
         pub = transport.reliable_publisher(s, keys.data(vehicle, topic))
         started = time.monotonic()
-        deadline = started + args.timeout
         seq = 0
         while time.monotonic() < deadline:
             pub.put(registry.encode(type_name, payload, time.time_ns(), seq))

@@ -198,8 +198,9 @@ class Driver:
         self.node.close()
 
 
-def bridge_up(folder: Path, thrusters: dict) -> tuple[Path, str, subprocess.Popen]:
-    """``hil up`` of a stack of the thruster node alone (the test plays the controller)."""
+def write_bridge_stack(folder: Path, thrusters: dict) -> tuple[Path, str]:
+    """A stack file of the thruster node alone (the test plays the controller), and its
+    router's endpoint."""
     endpoint = f"tcp/127.0.0.1:{pick_port()}"
     stack = {
         "name": "bridge",
@@ -209,11 +210,21 @@ def bridge_up(folder: Path, thrusters: dict) -> tuple[Path, str, subprocess.Pope
     }
     path = folder / "bridge.yaml"
     path.write_text(yaml.safe_dump(stack))
-    up = subprocess.Popen(
-        [*hil_argv(), "up", str(path), "--no-record"], cwd=folder, stdin=subprocess.DEVNULL,
+    return path, endpoint
+
+
+def start_up(path: Path) -> subprocess.Popen:
+    """``hil up STACK --no-record``, its output on a pipe."""
+    return subprocess.Popen(
+        [*hil_argv(), "up", str(path), "--no-record"], cwd=path.parent, stdin=subprocess.DEVNULL,
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    return path, endpoint, up
+
+
+def bridge_up(folder: Path, thrusters: dict) -> tuple[Path, str, subprocess.Popen]:
+    """``hil up`` of ``write_bridge_stack``."""
+    path, endpoint = write_bridge_stack(folder, thrusters)
+    return path, endpoint, start_up(path)
 
 
 def hil_arm(path: Path, timeout: float = 20.0) -> subprocess.CompletedProcess:
