@@ -287,14 +287,35 @@ def _switches(pid: int) -> int:
     return total
 
 
+def process_tree(root: int) -> list[int]:
+    """``root`` and every process under it."""
+    kids: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                text = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            parent = int(text[text.rindex(")") + 2 :].split()[1])
+            kids.setdefault(parent, []).append(int(entry))
+    out, todo = [], [root]
+    while todo:
+        pid = todo.pop()
+        out.append(pid)
+        todo.extend(kids.get(pid, []))
+    return out
+
+
 def _label(pid: int) -> str:
     """``node NAME`` (or ``node --process NAME``), ``record`` or the command, from
-    /proc/<pid>/cmdline."""
+    /proc/<pid>/cmdline (a forked process's title, ``hil node NAME ...``, runtime/forkserver.py)."""
     try:
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
     except OSError:
         return str(pid)
-    words = [a.decode(errors="replace") for a in argv if a]
+    words = " ".join(a.decode(errors="replace") for a in argv if a).split()
+    if "runtime.forkserver" in words:
+        return "fork server"
     for i, word in enumerate(words):
         if word == "node" and i + 1 < len(words):
             if words[i + 1] == "--process" and i + 2 < len(words):
@@ -334,17 +355,7 @@ class ProcSampler:
         self._thread = threading.Thread(target=self._loop, name="proc-sampler", daemon=True)
 
     def _pids(self) -> list[int]:
-        kids: dict[int, list[int]] = {}
-        for entry in os.listdir("/proc"):
-            if entry.isdigit():
-                stat = _proc_stat(int(entry))
-                if stat is not None:
-                    kids.setdefault(stat[0], []).append(int(entry))
-        out, todo = [], [self.root]
-        while todo:
-            pid = todo.pop()
-            out.append(pid)
-            todo.extend(kids.get(pid, []))
+        out = process_tree(self.root)
         return out if self.include_root else out[1:]
 
     def sample(self) -> None:

@@ -29,7 +29,7 @@ import threading
 import time
 from pathlib import Path
 
-from _common import ROOT, bare_config, free_port, load_text, pct, say
+from _common import ROOT, _label, bare_config, free_port, load_text, pct, process_tree, say
 
 NS = 1_000_000_000
 CODE_MS = 2000
@@ -51,19 +51,9 @@ def cpu_s(pid: int) -> float:
 
 
 def node_pid(process: str, parent: int) -> int | None:
-    """The pid of the ``hil node --process PROCESS`` that ``hil up`` (``parent``) started."""
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            status = (entry / "status").read_text()
-            argv = (entry / "cmdline").read_bytes().decode(errors="replace").split("\0")
-        except OSError:
-            continue
-        ppid = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("PPid"))
-        if ppid == parent and "node" in argv and process in argv:
-            return int(entry.name)
-    return None
+    """The pid of the ``hil node --process PROCESS`` that ``hil up`` (``parent``) started:
+    its fork server's child, named by its title (runtime/forkserver.py)."""
+    return next((pid for pid in process_tree(parent)[1:] if _label(pid) == process), None)
 
 
 def stack(folder: Path, base: str, port: int, duration: float) -> Path:

@@ -36,6 +36,7 @@ from _common import (
     load_text,
     median,
     parser,
+    process_tree,
     say,
     table,
     timed_orchestrator,
@@ -66,25 +67,6 @@ def _machine_cpu() -> tuple[float, float]:
     fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
     user, nice, system, _idle, _iowait, irq, softirq, steal = fields
     return (user + nice + system + irq + softirq) / CLK_TCK, steal / CLK_TCK
-
-
-def _tree(root: int) -> list[int]:
-    """``root`` and every process under it."""
-    kids: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                text = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            parent = int(text[text.rindex(")") + 2 :].split()[1])
-            kids.setdefault(parent, []).append(int(entry))
-    out, todo = [], [root]
-    while todo:
-        pid = todo.pop()
-        out.append(pid)
-        todo.extend(kids.get(pid, []))
-    return out
 
 
 class Series:
@@ -155,7 +137,7 @@ class Sampler:
             since_start = t - (self.t_start if self.t_start is not None else t)
             busy, stolen = _machine_cpu()
             run_cpu = 0.0
-            for pid in _tree(self.root):
+            for pid in process_tree(self.root):
                 try:
                     files = len(os.listdir(f"/proc/{pid}/fd"))
                 except OSError:

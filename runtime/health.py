@@ -161,7 +161,7 @@ class Health:
             self.tokens.put((name, False))
 
     def exited(self) -> list[Any]:
-        return [c for c in self.children.values() if c.popen.poll() is not None]
+        return [c for c in self.children.values() if c.process.poll() is not None]
 
     def check(self) -> str | None:
         """Follow every death with its node's policy; a reason to abort, or None."""
@@ -176,15 +176,15 @@ class Health:
             first = first or reason
         for child in self.exited():
             if child.name not in self.processes:  # the recorder
-                return first or f"{child.name} exited with code {child.popen.returncode}"
+                return first or f"{child.name} exited with code {child.process.returncode}"
             for name in self.processes[child.name]:
                 h = self.nodes[name]
                 if h.state in ("dead", "failed"):
                     continue
-                if self.satellite and child.popen.returncode == 0:
+                if self.satellite and child.process.returncode == 0:
                     h.state, h.reason = "dead", "stopped by the primary"
                     continue
-                reason = self.died(h, f"exited with code {child.popen.returncode}")
+                reason = self.died(h, f"exited with code {child.process.returncode}")
                 first = first or reason
         if first is not None:
             return first
@@ -195,7 +195,7 @@ class Health:
                 self.set(h, "restarting", f"restart {h.restarts} of {h.restart}", "restarting")
                 process = self.process_of[h.name]
                 child = self.children.get(process)
-                if child is None or child.popen.poll() is not None:
+                if child is None or child.process.poll() is not None:
                     log.warning("restarting %s (%d of %d)", process, h.restarts, h.restart)
                     self.respawn(process)
         return None
@@ -217,8 +217,8 @@ class Health:
         if h.state != "alive":
             return None  # already handled (its process exited first)
         child = self.children.get(self.process_of.get(name, name))
-        if child is not None and child.popen.poll() is not None:
-            return self.died(h, f"exited with code {child.popen.returncode}")
+        if child is not None and child.process.poll() is not None:
+            return self.died(h, f"exited with code {child.process.returncode}")
         return self.died(h, "lost (liveliness token gone)")
 
     def died(self, h: NodeHealth, reason: str) -> str | None:
@@ -238,9 +238,9 @@ class Health:
                 self.set(h, "failed", reason, event="failed")
                 return f"{h.name} {reason}; gave up after {h.restarts} restart(s)"
             child = self.children.get(self.process_of[h.name])
-            if child is not None and child.popen.poll() is None:
-                child.popen.kill()  # its token is gone but it runs: hung or cut off
-                child.popen.wait()
+            if child is not None and child.process.poll() is None:
+                child.process.kill()  # its token is gone but it runs: hung or cut off
+                child.process.wait()
             h.restart_at = time.monotonic() + h.delay()
             log.warning("%s: restart %d of %d in %.2f s", h.name, h.restarts + 1, h.restart,
                         h.delay())  # fmt: skip

@@ -10,6 +10,11 @@ stops exactly as when the orchestrator stops it (its SIGTERM handler runs its cl
 a thruster bridge its neutral and disarm). If that clean stop takes longer than ``GRACE_S``,
 the child exits hard, so that every child is gone within a second.
 
+A child forked by the fork server (runtime/forkserver.py) has the server for its parent, not
+the orchestrator: the server opens a pidfd on the orchestrator while it is still its own parent
+(``hand_down``), and the children it forks watch that same pidfd, which names the orchestrator
+for as long as it lives whatever happens to its pid.
+
 Not PR_SET_PDEATHSIG: that signal fires when the parent *thread* that forked the child ends,
 so a child started from a short-lived worker thread of the orchestrator would be killed while
 the orchestrator lives. A process started by hand (``hil node NAME`` from a shell joining an
@@ -38,6 +43,9 @@ POLL_S = 0.1
 EXIT_ORPHANED = 70
 """Exit code of a child that had to exit hard after its orchestrator died."""
 
+_handed: tuple[int, int] | None = None
+"""(pid, pidfd) of the orchestrator, opened by the fork server for the children it forks."""
+
 
 def env() -> dict[str, str]:
     """The environment entries that bind a child to this process (the caller is the parent)."""
@@ -53,9 +61,33 @@ def bind() -> bool:
     if not value:
         return False
     parent = int(value)
-    watch = _pidfd_watch if hasattr(os, "pidfd_open") else _poll_watch
-    threading.Thread(target=watch, args=(parent,), name="lifeline", daemon=True).start()
+    if _handed is not None and _handed[0] == parent:
+        watch, args = _wait_on, (parent, _handed[1])
+    elif hasattr(os, "pidfd_open"):
+        watch, args = _pidfd_watch, (parent,)
+    else:
+        watch, args = _poll_watch, (parent,)
+    threading.Thread(target=watch, args=args, name="lifeline", daemon=True).start()
     return True
+
+
+def hand_down() -> None:
+    """In the fork server: open a pidfd on the process named by ``ENV`` (its parent, the
+    orchestrator) for the children it will fork (``bind``). An orchestrator already gone, or
+    no pidfds here: the children fall back to their own watch, which finds it gone."""
+    global _handed
+    value = os.environ.get(ENV)
+    if not value or not hasattr(os, "pidfd_open"):
+        return
+    parent = int(value)
+    try:
+        fd = os.pidfd_open(parent)
+    except OSError:
+        return
+    if os.getppid() == parent:  # the pidfd names our parent, not a process that took its pid
+        _handed = (parent, fd)
+    else:
+        os.close(fd)
 
 
 def _pidfd_watch(parent: int) -> None:
@@ -69,12 +101,20 @@ def _pidfd_watch(parent: int) -> None:
             return
         _lost(parent)
         return
+    if os.getppid() != parent:
+        os.close(fd)
+        _lost(parent)
+        return
+    _wait_on(parent, fd)
+
+
+def _wait_on(parent: int, fd: int) -> None:
+    """Block on the pidfd ``fd`` of ``parent`` until it exits."""
     try:
-        if os.getppid() == parent:
-            poller = select.poll()
-            poller.register(fd, select.POLLIN)
-            while not poller.poll():
-                pass
+        poller = select.poll()
+        poller.register(fd, select.POLLIN)
+        while not poller.poll():
+            pass
     finally:
         os.close(fd)
     _lost(parent)

@@ -40,7 +40,6 @@ import logging
 import os
 import queue
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -63,6 +62,7 @@ from runtime.executors import (
     lockstep,
     realtime,
 )
+from runtime.forkserver import Forked, ForkServer
 from runtime.health import Health, NodeHealth
 from runtime.node import NS, TYPES_ENV, registered_types
 from runtime.process import query_info
@@ -128,7 +128,7 @@ class Child:
     """A process the orchestrator started, and where its output goes."""
 
     name: str
-    popen: subprocess.Popen
+    process: Forked
     log_path: Path
 
     def tail(self, lines: int = 15) -> str:
@@ -307,22 +307,25 @@ class Orchestrator:
             pass
 
     # --- processes ---
-    def _spawn(self, name: str, argv: list[str]) -> None:
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        log_path = self.log_dir / f"{name}.log"
+    def _child_env(self) -> dict[str, str]:
+        """The environment of every process this starts (and of the fork server)."""
         env = {**CHILD_ENV_DEFAULTS, **os.environ, "PYTHONUNBUFFERED": "1", **lifeline.env(),
                TYPES_ENV: self._types}  # fmt: skip
         env.update(self.options.extra_env)
-        with open(log_path, "wb") as out:
-            popen = subprocess.Popen(
-                [sys.executable, "-m", "runtime.cli", *argv],
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                env=env,
-                start_new_session=True,
-            )
-        self.children[name] = Child(name, popen, log_path)
+        return env
+
+    def _preload(self) -> list[str]:
+        """The modules the fork server imports for this run: its node types', the recorder's."""
+        modules = {cls.__module__ for name, cls in self.stack.classes.items() if name in self.local}
+        if self.record is not None and not self.satellite:
+            modules.add("runtime.recorder")
+        return sorted(modules)
+
+    def _spawn(self, name: str, argv: list[str]) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f"{name}.log"
+        process = self.forks.spawn(argv, self._child_env(), log_path)
+        self.children[name] = Child(name, process, log_path)
 
     def _spawn_all(self, stack_file: Path, connect: list[str]) -> None:
         ep = ["--connect", ",".join(connect)]
@@ -394,7 +397,9 @@ class Orchestrator:
             exited = self.health.exited()
             if exited:
                 child = exited[0]
-                return f"{child.name} exited with code {child.popen.returncode} before it was ready"
+                return (
+                    f"{child.name} exited with code {child.process.returncode} before it was ready"
+                )
             time.sleep(0.02)
         missing = sorted(self.expected - self.health.alive)
         return (
@@ -429,6 +434,13 @@ class Orchestrator:
     # --- the run ---
     def run(self, stack_file: Path) -> RunResult:
         """Start everything, run the clock, stop everything; never leaves a process behind."""
+        self.forks = ForkServer(self._preload(), self._child_env())  # before any session
+        try:
+            return self._run(stack_file)
+        finally:
+            self.forks.close()
+
+    def _run(self, stack_file: Path) -> RunResult:
         zsec = self.stack.config["zenoh"]
         self.expect: dict[str, int] = {}
         local = None
@@ -504,7 +516,7 @@ class Orchestrator:
         self._hear_recorder()
         if code == EXIT_RUNTIME:
             for name, child in self.children.items():
-                if child.popen.returncode not in (0, None) or name in reason:
+                if child.process.returncode not in (0, None) or name in reason:
                     details.setdefault("logs", {})[name] = child.tail()
         if code == EXIT_OK and details.get("recorder", {}).get("failure"):
             code = EXIT_RECORDING
@@ -541,8 +553,8 @@ class Orchestrator:
             overdue = duration is not None and t > duration + SATELLITE_GRACE_S
             if overdue and not remote & self.health.alive:
                 for child in self.children.values():
-                    if child.popen.poll() is None:
-                        child.popen.terminate()  # a node stops cleanly on SIGTERM
+                    if child.process.poll() is None:
+                        child.process.terminate()  # a node stops cleanly on SIGTERM
                 return (
                     EXIT_RUNTIME,
                     f"the primary is out of reach {SATELLITE_GRACE_S:g} s after the end of the "
@@ -556,20 +568,20 @@ class Orchestrator:
         if not self.satellite:
             stop_pub.put(b"{}")
         finals: dict[str, dict] = {}
-        nodes = {n for n, c in self.children.items() if n != RECORDER and c.popen.poll() is None}
+        nodes = {n for n, c in self.children.items() if n != RECORDER and c.process.poll() is None}
         if not self.info["started"]:  # the start failed: no step to finish, no final ack to come
             for name in nodes:
-                self.children[name].popen.terminate()  # a node stops cleanly on SIGTERM
+                self.children[name].process.terminate()  # a node stops cleanly on SIGTERM
             nodes = set()
         for name in {self.process_of.get(n) for n in self.frontier.stalled} & nodes:
-            self.children[name].popen.kill()  # hung or frozen past clock.step_timeout: it would
+            self.children[name].process.kill()  # hung or frozen past clock.step_timeout: it would
             nodes.discard(name)  # send no final ack, and a frozen one takes no SIGTERM
         deadline = time.monotonic() + 5.0
         while nodes - set(finals) and time.monotonic() < deadline:
             try:
                 name, data = self.acks.get(timeout=0.1)
             except queue.Empty:
-                nodes = {n for n in nodes if self.children[n].popen.poll() is None}
+                nodes = {n for n in nodes if self.children[n].process.poll() is None}
                 continue
             ack = data
             if ack.get("final") and name != RECORDER:
@@ -587,7 +599,7 @@ class Orchestrator:
             expect.update(ack["seqs"])
         if self.record is not None and RECORDER in self.children:
             deadline = time.monotonic() + 15.0
-            recorder = self.children[RECORDER].popen
+            recorder = self.children[RECORDER].process
             while RECORDER not in self.health.alive and recorder.poll() is None:
                 if time.monotonic() >= deadline:  # its token comes after its finish subscriber:
                     break  # a finish sent before it would be lost (a start that failed early)
@@ -597,23 +609,23 @@ class Orchestrator:
                 try:
                     name, data = self.acks.get(timeout=0.1)
                 except queue.Empty:
-                    if self.children[RECORDER].popen.poll() is not None:
+                    if self.children[RECORDER].process.poll() is not None:
                         break
                     continue
                 ack = data
                 if name == RECORDER and ack.get("final"):
                     details["recorder"] = ack
                     break
-        for grace_s, then in ((5.0, subprocess.Popen.terminate), (2.0, subprocess.Popen.kill)):
+        for grace_s, then in ((5.0, "terminate"), (2.0, "kill")):
             deadline = time.monotonic() + grace_s  # one grace for all, not one each
             for child in self.children.values():
                 try:
-                    child.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+                    child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    then(child.popen)
+                    getattr(child.process, then)()
         for child in self.children.values():
-            child.popen.wait()
+            child.process.wait()
         if self.recorder is not None:
             details["recorder"] = self.recorder.close(expect, timeout=5.0)
-        details["exit_codes"] = {n: c.popen.returncode for n, c in self.children.items()}
+        details["exit_codes"] = {n: c.process.returncode for n, c in self.children.items()}
         return details

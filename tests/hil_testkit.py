@@ -109,8 +109,8 @@ class LiveHil:
             self.popen.wait(10)
 
 
-def children_of(pid: int) -> dict[int, list[str]]:
-    """Direct children of ``pid`` and their argv, read from /proc."""
+def _direct_children(pid: int) -> dict[int, list[str]]:
+    """Direct children of ``pid`` and their argv (a title's words), read from /proc."""
     out = {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -120,9 +120,27 @@ def children_of(pid: int) -> dict[int, list[str]]:
             ppid = int(stat.rsplit(")", 1)[1].split()[1])
             if ppid == pid:
                 argv = Path(f"/proc/{entry}/cmdline").read_bytes().split(b"\0")
-                out[int(entry)] = [a.decode() for a in argv if a]
+                words = [a.decode() for a in argv if a]
+                out[int(entry)] = words[0].split() if len(words) == 1 else words
         except (OSError, ValueError, IndexError):
             continue
+    return out
+
+
+def fork_servers_of(pid: int) -> list[int]:
+    """The fork servers ``pid`` started (runtime/forkserver.py: ``hil up`` starts one)."""
+    return [c for c, argv in _direct_children(pid).items() if "runtime.forkserver" in argv]
+
+
+def children_of(pid: int) -> dict[int, list[str]]:
+    """The processes ``pid`` started and their argv: its children, and for a fork server among
+    them, the processes the server forked for it (``hil node NAME ...``, their titles)."""
+    out = {}
+    for child, argv in _direct_children(pid).items():
+        if "runtime.forkserver" in argv:
+            out.update(_direct_children(child))
+        else:
+            out[child] = argv
     return out
 
 

@@ -1,6 +1,6 @@
 """No process outlives ``hil up``: a SIGKILL of the orchestrator stops every child it started
-within a second (runtime/lifeline.py), in each clock mode, and a child started by hand is not
-bound to its shell."""
+(and the fork server that forked them) within a second (runtime/lifeline.py), in each clock
+mode, and a child started by hand is not bound to its shell."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hil_testkit import DEMO, children_of, gone, listen, pick_port, run_hil_async
+from hil_testkit import DEMO, children_of, fork_servers_of, gone, listen, pick_port, run_hil_async
 
 from runtime import lifeline
 
@@ -49,9 +49,11 @@ def test_sigkill_of_hil_up_leaves_no_child(tmp_path: Path, clock: str) -> None:
         time.sleep(2.0)  # running, not starting
         children = list(children_of(up.pid))
         assert len(children) == 4, children  # three nodes and the recorder
+        servers = fork_servers_of(up.pid)  # and what forked them (runtime/forkserver.py)
+        assert len(servers) == 1, servers
         up.kill()
         up.wait(10)
-        took = wait_gone(children, timeout=5.0)
+        took = wait_gone(children + servers, timeout=5.0)
         print(f"{clock}: every child of a SIGKILLed hil up gone in {took * 1e3:.0f} ms")
         assert took < 1.0
     finally:
@@ -90,3 +92,29 @@ def test_a_parent_that_died_before_bind_is_noticed():
     env = dict(os.environ, **{lifeline.ENV: str(os.getpid() + 10_000_000)})
     child = subprocess.run([sys.executable, "-c", CHILD], env=env, timeout=10)
     assert child.returncode == -signal.SIGTERM
+
+
+@pytest.mark.slow
+def test_a_killed_fork_server_takes_its_processes_along_and_the_run_says_so(tmp_path):
+    """The fork server (runtime/forkserver.py) SIGKILLed mid-run: nobody would reap its
+    children or hear of their exits, so ``hil up`` kills them, says why and exits 3."""
+    up = run_hil_async(
+        "up", str(DEMO), "--clock", "realtime", "--duration", "600", "--no-record",
+        "--set", "nodes.sink.stop_after=50000", *listen(pick_port()), cwd=tmp_path,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 30
+        while len(children_of(up.pid)) < 3 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        children = list(children_of(up.pid))
+        (server,) = fork_servers_of(up.pid)
+        assert len(children) == 3, children
+        time.sleep(1.0)  # running, not starting
+        os.kill(server, signal.SIGKILL)
+        out, err = up.communicate(timeout=30)
+        assert up.returncode == 3, out + err
+        assert "the fork server exited with code -9: its 3 processes were killed" in err, err
+        assert wait_gone(children, timeout=2.0) < 2.0
+    finally:
+        if up.poll() is None:
+            up.kill()
