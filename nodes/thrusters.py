@@ -14,8 +14,10 @@ Each step, in this order of precedence:
    device (``not_ready``: e.g. an autopilot parameter is wrong), and a lasting refusal is
    named in ``bridge/status`` ``refusal``; only a new ``safety/arm`` message (``hil arm``)
    arms again. The emulated pair starts armed, since it moves nothing real.
-3. Watchdog: a command older than ``watchdog`` [s] (default three periods of the stack's
-   controller) or marked failsafe gives zero thrust, and ``watchdog`` is reported true.
+3. Watchdog: a command ``watchdog`` [s] old or older (default three periods of the stack's
+   controller) or marked failsafe gives zero thrust, and ``watchdog`` is reported true: at
+   the first step at which the last command is that old, counted in whole nanoseconds (a
+   step that falls exactly ``watchdog`` after a command's stamp zeroes, not the next one).
 4. Otherwise the commanded thrust, clipped to each thruster's limits (saturation flags), and
    changed by at most ``slew_rate`` [N/s] per step. Zeroing (1-3) is immediate, not slewed.
 
@@ -39,7 +41,7 @@ from nodes.common import clip_words, number, rate, vehicle_params
 from nodes.faults import THRUSTER_FAULTS, ThrusterFaults
 from nodes.math import thrusters as thr
 from runtime.config import parse_clock
-from runtime.node import Node, NodeSpec
+from runtime.node import NS, Node, NodeSpec
 
 log = logging.getLogger("hil.thrusters")
 
@@ -159,6 +161,7 @@ class Thrusters(Node):
         self.backend = make_backend(self.backend_name, p, self.thruster, self.dt)
         self.limits = self.backend.limits()
         self.watchdog = float(p.get("watchdog") or WATCHDOG_PERIODS / controller_rate(spec.stack))
+        self.watchdog_ns = round(self.watchdog * NS)
         self.backend.set_watchdog(self.watchdog)
         default_slew = 4.0 * max(abs(x) for pair in self.limits for x in pair)
         self.slew_rate = p.get("slew_rate") or (default_slew if self.hardware else None)
@@ -274,7 +277,7 @@ class Thrusters(Node):
             self._supervise(t, backend.read_telemetry())
 
         cmd = inputs["thrusters/cmd"]
-        stale = cmd is None or t - self.stamp_time(cmd) > self.watchdog
+        stale = cmd is None or round((t - self.stamp_time(cmd)) * NS) >= self.watchdog_ns
         if estop or not (self.armed and self.confirmed) or stale or cmd["failsafe"]:
             self.command, saturated = [0.0, 0.0], [False, False]
         else:

@@ -56,6 +56,17 @@ def test_watchdog_default_is_three_controller_periods_and_zeroes():
     assert out["thrust"] == [0.0, 0.0] and out["watchdog"]
 
 
+def test_the_step_exactly_a_watchdog_after_the_last_command_zeroes():
+    """At 50 Hz beside a 25 Hz controller a step falls exactly three controller periods after
+    the last command: that step zeroes, not the next one a period later (0.16 - 0.04 is not
+    above 0.12 in floating point: the age is counted in whole nanoseconds)."""
+    node = build(time_constant=0.0)
+    c = cmd(0.04, 500.0, 500.0)
+    assert node.step(0.14, {"thrusters/cmd": c})["thrusters/state"]["thrust"] == [500.0, 500.0]
+    out = node.step(0.16, {"thrusters/cmd": c})["thrusters/state"]
+    assert out["thrust"] == [0.0, 0.0] and out["watchdog"]
+
+
 def test_estop_wins_and_arming_is_needed_after_release():
     node = build(time_constant=0.0, safety_inputs=True)
     inputs = {"thrusters/cmd": None, "safety/arm": None, "safety/estop": None}
