@@ -254,6 +254,7 @@ def test_a_refused_login_names_the_identity_and_the_file(tmp_path):
     assert_fails_like_a_tool("recorder", done["recorder"], EXIT_CONFIG, "'recorder'", str(wrong))
 
 
+@pytest.mark.cores(0.5)  # three commands waiting out their connect timeouts (0.13 cores)
 def test_debug_shows_the_traceback_and_nothing_else_does(tmp_path):
     nowhere = ("echo", "nav/state", "--connect", f"tcp/127.0.0.1:{pick_port()}")
     plain = hil(*nowhere, cwd=tmp_path)
