@@ -148,7 +148,6 @@ def test_shipped_fault_configs_load():
         config.load(path)
 
 
-@pytest.mark.cores(0.5)  # a real-time stack and three short commands (0.36 cores)
 def test_hil_fault_at_run_time(tmp_path):
     port = pick_port()
     out = tmp_path / "rt.mcap"

@@ -17,8 +17,7 @@ from hil_testkit import LiveHil, pick_port, read_mcap, run_hil
 
 from runtime.config import shipped_specs
 
-# a real-time stack and one outside process, waiting on their loops (0.24 cores)
-pytestmark = [pytest.mark.slow, pytest.mark.timing, pytest.mark.cores(0.5)]
+pytestmark = [pytest.mark.slow, pytest.mark.timing]
 
 SPEC = """\
 # The positioning spec with room for the host: on a shared 2-core machine a whole real-time

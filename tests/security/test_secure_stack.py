@@ -45,7 +45,6 @@ def forged_command(seq: int) -> bytes:
     ).encode()
 
 
-@pytest.mark.cores(0.5)  # a real-time stack and two clients, waiting on their loops (0.30 cores)
 def test_secure_stack_runs_and_keeps_the_operator_off_the_thrusters(tmp_path, port, secrets_dir):
     out = tmp_path / "secure.mcap"
     up = run_hil_async(
