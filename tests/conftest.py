@@ -20,6 +20,13 @@ a core idle, and no test's wall-clock bound meets more load than it was written 
   needs it takes its share, and so beside the shares of two other tests it would be a third
   core's worth of work on two cores.
 
+A ``timing`` test runs beside a probe of the host (``WakeupProbe``: a process that sleeps to
+deadlines as a node does and notes how late it woke). One that fails while the host kept that
+process from running for ``HOST_STALL_S`` or more (the hypervisor's steal, a burst of the
+machine's load) is run again, up to ``HOST_RERUNS`` times, and the end of the run names it with
+the stall and the failure; one that fails on a host that ran the probe on time fails at once,
+and a bound broken by the code fails every time.
+
 Tests press Ctrl-C on the processes they start (SIGINT). A suite started where SIGINT is
 ignored (in the background of a script, under ``nohup``) would hand that on to every process it
 starts, whose Ctrl-C would then do nothing; so the suite's processes take SIGINT as a terminal's
@@ -45,6 +52,8 @@ from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
 import pytest
+from _pytest.runner import runtestprotocol
+from wakeup_probe import WakeupProbe
 
 CPU_LOCK = Path(tempfile.gettempdir()) / f"auv-hil-tests-{os.getuid()}.cpu.lock"
 """The lock every worker of every test run of this user shares."""
@@ -110,6 +119,57 @@ def take_slots(count: int, stack: ExitStack) -> None:
         time.sleep(SLOT_POLL_S)
 
 
+HOST_STALL_S = 0.02
+"""How long the host kept the probe from running [s], beside a failed ``timing`` test, for that
+test to run again: a period of the stacks' 50 Hz loops, more than any of the tests' bounds
+leave for the host."""
+
+HOST_RERUNS = 2
+"""How many times at most a ``timing`` test runs again after failing beside such a stall."""
+
+PROBE_PERIOD_S = 0.005
+"""The probe's period beside a ``timing`` test [s] (a stall shows as at least this much less)."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> bool | None:
+    """A ``timing`` test beside the probe, and again where it failed beside a stall of the
+    host; only the last run's reports count, with the earlier runs' failures in them."""
+    if item.get_closest_marker("timing") is None:
+        return None
+    item.ihook.pytest_runtest_logstart(nodeid=item.nodeid, location=item.location)
+    earlier: list[str] = []
+    for _ in range(HOST_RERUNS + 1):
+        with WakeupProbe(PROBE_PERIOD_S) as probe:
+            reports = runtestprotocol(item, nextitem=nextitem, log=False)
+        stall = max(probe.late_s(), default=0.0)
+        failed = next((report for report in reports if report.failed), None)
+        if failed is None or stall < HOST_STALL_S or len(earlier) == HOST_RERUNS:
+            break
+        lines = failed.longreprtext.splitlines() or [""]
+        why = next((line[1:].strip() for line in lines if line.startswith("E ")), lines[-1])
+        earlier.append(f"failed while the host kept a process waiting {stall * 1e3:.0f} ms: {why}")
+    for report in reports:
+        if earlier:
+            report.user_properties.append(("host_reruns", earlier))
+        item.ihook.pytest_runtest_logreport(report=report)
+    item.ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
+    return True
+
+
+_reruns: dict[str, list[str]] = {}
+"""The ``timing`` tests run again after a stall of the host, with why (on the controller)."""
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    """Name every test that ran again after a stall of the host, and what it failed with."""
+    if _reruns:
+        terminalreporter.section("run again after a stall of the host")
+        for nodeid, earlier in _reruns.items():
+            for line in earlier:
+                terminalreporter.write_line(f"{nodeid}: {line}")
+
+
 DURATIONS = Path(__file__).with_name("durations.json")
 """Each test file's measured time [s] (its tests' calls and teardowns, one run): the order the
 workers take files in. ``pytest --store-durations`` writes it again after a run that passed."""
@@ -153,7 +213,11 @@ _spent: dict[str, float] = {}
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
-    """Add up each file's calls and teardowns (not its setups: they wait for the cores)."""
+    """Add up each file's calls and teardowns (not its setups: they wait for the cores); note
+    the tests run again after a stall of the host."""
+    for name, earlier in report.user_properties:
+        if name == "host_reruns":
+            _reruns[report.nodeid] = earlier
     if report.when != "setup":
         name = report.nodeid.split("::")[0]
         _spent[name] = _spent.get(name, 0.0) + report.duration

@@ -62,6 +62,7 @@ def spans(tmp_path: Path, *markers: str, workers: int = 0) -> list[tuple[float, 
     return when each held its body; on slots and a lock of their own (their TMPDIR), so they do
     not wait for this suite's tests."""
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
+    shutil.copy(HERE / "wakeup_probe.py", tmp_path / "wakeup_probe.py")
     for i, marker in enumerate(markers):
         if marker == MODULE_FIXTURE:
             text = FIXTURE.format(name=str(i))

@@ -25,6 +25,7 @@ def test_ctrl_c_stops_a_child():
 
 def test_a_suite_started_with_sigint_ignored_still_interrupts_its_children(tmp_path):
     shutil.copy(HERE / "conftest.py", tmp_path / "conftest.py")
+    shutil.copy(HERE / "wakeup_probe.py", tmp_path / "wakeup_probe.py")
     (tmp_path / "test_child.py").write_text(TEST)
     run = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "0", str(tmp_path)],

@@ -3,29 +3,24 @@
 ``hil up demo --clock realtime --duration 20`` (sink stop_after raised so the duration ends it):
 the MCAP holds about 1000 ``signal/raw`` messages (+-1 %), every seq of every topic, and the
 nodes' own ``stats/*`` report a p99 wake-up lateness below a loose bound. The bound grows
-with the host's own floor, measured side by side: a thread of the test waits for the same
-deadlines the same way (``wait_until``, ``clock.spin``) for as long as the run, with nothing of
-the stack in it; on a host that wakes its threads late, the stack's loops may be that late and
-some more, not more than that. The recorder's receive times give an independent look at the
-same thing (lateness plus transport).
+with the host's own floor, measured side by side: a process of the test (``WakeupProbe``)
+waits for the same deadlines the same way (``wait_until``, ``clock.spin``) for as long as the
+run, with nothing of the stack in it; on a host that wakes its threads late, the stack's loops
+may be that late and some more, not more than that. The recorder's receive times give an
+independent look at the same thing (lateness plus transport).
 """
 
 from __future__ import annotations
 
 import json
-import threading
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
+from wakeup_probe import WakeupProbe
 
 from runtime.binding import percentiles
 from runtime.config import load
-from runtime.executors.realtime import wait_until
-from runtime.node import NS
 
 # the machine to itself: beside two real-time stacks its loop's p99 reached 17-54 ms in some
 # one-second windows (CI, three workers)
@@ -39,48 +34,26 @@ JITTER_P99_BOUND_S = 5e-3
 FLOOR_FACTOR = 3.0
 """On a host that does not, the bound is this many times the host's own floor (the probe's)."""
 
-SPIN_NS = round(load(DEMO).config["clock"]["spin"] * NS)
-"""How long before a deadline the run's nodes stop sleeping and watch the clock [ns]."""
+SPIN_S = load(DEMO).config["clock"]["spin"]
+"""How long before a deadline the run's nodes stop sleeping and watch the clock [s]."""
 
 
-@contextmanager
-def wakeup_floor(period_s: float) -> Iterator[list[float]]:
-    """While the block runs, a thread waits for deadlines ``period_s`` apart the way a real-time
-    node does; gives the p99 lateness [s] of each second of it (filled when the block ends)."""
-    stop = threading.Event()
-    late: list[float] = []
-    first = time.time_ns()
-
-    def probe() -> None:
-        k = 0
-        while True:
-            k += 1
-            deadline = first + round(k * period_s * NS)
-            if wait_until(deadline, stop, SPIN_NS):
-                return
-            late.append((time.time_ns() - deadline) / NS)
-
-    thread = threading.Thread(target=probe, name="wakeup-floor", daemon=True)
-    thread.start()
-    windows: list[float] = []
-    try:
-        yield windows
-    finally:
-        stop.set()
-        thread.join()
-        per_window = round(1.0 / period_s)
-        for start in range(0, len(late) - per_window + 1, per_window):
-            windows.extend(percentiles(late[start : start + per_window], (99,)))
+def floor_windows(probe: WakeupProbe) -> list[float]:
+    """The p99 lateness [s] of each second of the probe."""
+    late, per_window = probe.late_s(), round(1.0 / probe.period_s)
+    starts = range(0, len(late) - per_window + 1, per_window)
+    return [percentiles(late[start : start + per_window], (99,))[0] for start in starts]
 
 
 def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
     out = tmp_path / "rt.mcap"
-    with wakeup_floor(1.0 / RATE_HZ) as floor:
+    with WakeupProbe(1.0 / RATE_HZ, SPIN_S) as probe:
         done = run_hil(
             "up", str(DEMO), "--clock", "realtime", "--duration", str(DURATION_S),
             "--set", "nodes.sink.stop_after=1000", "--record", str(out), *listen(port),
             cwd=tmp_path, timeout=DURATION_S + 60,
         )  # fmt: skip
+    floor = floor_windows(probe)
     assert done.returncode == 0, done.stdout + done.stderr
     assert f"duration {DURATION_S} s reached" in done.stdout
     rec = read_mcap(out)
@@ -99,7 +72,7 @@ def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
 
     bound = max(JITTER_P99_BOUND_S, FLOOR_FACTOR * float(np.median(floor)))
     lines = [
-        f"host floor (a thread of the test, {RATE_HZ} Hz): p99 median {1e3 * np.median(floor):.3f}"
+        f"host floor (a process of the test, {RATE_HZ} Hz): p99 median {1e3 * np.median(floor):.3f}"
         f" ms / worst window {1e3 * max(floor):.3f} ms over {len(floor)} windows;"
         f" bound on the nodes' p99 median {1e3 * bound:.3f} ms"
     ]

@@ -37,6 +37,7 @@ def test_live_outputs_follow_the_recorded_graph() -> None:
 
 
 @pytest.mark.cores(0.5)
+@pytest.mark.timing  # the live controller keeps up with a real-time replay, or a step differs
 def test_replayed_inputs_reproduce_the_recorded_commands(tmp_path) -> None:
     recorded = tmp_path / "run.mcap"
     up = run_hil(

@@ -6,6 +6,7 @@ import time
 
 import pytest
 from bridge_kit import Device, Driver, bridge_stack
+from wakeup_probe import WakeupProbe
 
 from nodes.bridge.thrustmap import ThrustMap
 
@@ -64,15 +65,20 @@ def test_estop_zeroes_within_one_period(device):
             time.sleep(0.007)  # between two steps, as a press would be
             pressed.append(d.message("safety/estop", {"engaged": True, "source": "test"}))
 
-    driver.run(1.0, press)
+    with WakeupProbe() as probe:
+        driver.run(1.0, press)
+    # step ``at`` ran before the press was stamped; the next one saw it, whatever the host did
+    assert driver.outputs[at + 1]["bridge/status"]["state"] == "estop"
     zero = next(
         e for e in device.events("setpoint", after_ns=pressed[0]) if e["values"] == [1500, 1500]
     )
     latency = (zero["t_ns"] - pressed[0]) / 1e9
     late = driver.lateness[at + 1]  # the step after the press, late by this loop, not the node
+    stolen = probe.stolen(pressed[0], zero["t_ns"])
     print(f"e-stop to zero setpoint at the device: {latency * 1e3:.1f} ms (period 20 ms, "
-          f"the step after the press started {late * 1e3:.1f} ms late)")  # fmt: skip
-    assert latency <= driver.period + 0.002 + late
+          f"the step after the press started {late * 1e3:.1f} ms late, "
+          f"the host kept a process waiting {stolen * 1e3:.1f} ms meanwhile)")  # fmt: skip
+    assert latency <= driver.period + 0.002 + late + stolen
     status = driver.status()
     assert status["state"] == "estop" and not status["armed"]
     driver.arm()  # refused while engaged
