@@ -29,6 +29,10 @@ from runtime.config import shipped_specs
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.timing,
+    # a warped real-time stack, the bridge's DDS participant and the ROS 2 controller: 1.1-1.2
+    # cores of CPU measured per test, so a core's share starved them on a slow host (the mission
+    # failsafe for want of a fresh command, the thrusters' watchdog 13-17 s on)
+    pytest.mark.cores(1.5),
     pytest.mark.skipif(shutil.which("unshare") is None, reason="no unshare (util-linux)"),
     pytest.mark.skipif(os.geteuid() != 0, reason="unshare -n needs root"),
 ]
