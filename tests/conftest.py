@@ -25,7 +25,8 @@ deadlines as a node does and notes how late it woke). One that fails while the h
 process from running for ``HOST_STALL_S`` or more (the hypervisor's steal, a burst of the
 machine's load) is run again, up to ``HOST_RERUNS`` times, and the end of the run names it with
 the stall and the failure; one that fails on a host that ran the probe on time fails at once,
-and a bound broken by the code fails every time.
+and a bound broken by the code fails every time. A test's own bound may allow what the host
+took from that probe in an interval (the ``host_probe`` fixture), and no more.
 
 Tests press Ctrl-C on the processes they start (SIGINT). A suite started where SIGINT is
 ignored (in the background of a script, under ``nohup``) would hand that on to every process it
@@ -127,8 +128,11 @@ leave for the host."""
 HOST_RERUNS = 2
 """How many times at most a ``timing`` test runs again after failing beside such a stall."""
 
-PROBE_PERIOD_S = 0.005
+PROBE_PERIOD_S = 0.002
 """The probe's period beside a ``timing`` test [s] (a stall shows as at least this much less)."""
+
+HOST_PROBE = pytest.StashKey[WakeupProbe]()
+"""Where a ``timing`` test's item keeps the probe beside it, for ``host_probe``."""
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -141,6 +145,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     earlier: list[str] = []
     for _ in range(HOST_RERUNS + 1):
         with WakeupProbe(PROBE_PERIOD_S) as probe:
+            item.stash[HOST_PROBE] = probe
             reports = runtestprotocol(item, nextitem=nextitem, log=False)
         stall = max(probe.late_s(), default=0.0)
         failed = next((report for report in reports if report.failed), None)
@@ -155,6 +160,15 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         item.ihook.pytest_runtest_logreport(report=report)
     item.ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
     return True
+
+
+@pytest.fixture
+def host_probe(request: pytest.FixtureRequest) -> WakeupProbe:
+    """The probe beside this ``timing`` test, the one its reruns are decided by: for a bound
+    that allows what the host took in an interval (``WakeupProbe.stolen``)."""
+    probe = request.node.stash.get(HOST_PROBE, None)
+    assert probe is not None, "host_probe is for tests marked timing"
+    return probe
 
 
 _reruns: dict[str, list[str]] = {}

@@ -36,6 +36,8 @@ class WakeupProbe:
     def __init__(self, period_s: float = 0.002, spin_s: float = 0.0) -> None:
         self.period_s = period_s
         self.spin_s = spin_s
+        self._samples: list[tuple[int, int]] | None = None
+        """All of the samples, once the block has ended."""
 
     def __enter__(self) -> WakeupProbe:
         self._out = tempfile.NamedTemporaryFile(prefix="wakeup-", suffix=".bin")
@@ -59,7 +61,7 @@ class WakeupProbe:
     def samples(self, until_ns: int = 0) -> list[tuple[int, int]]:
         """Each deadline [ns] and when the probe woke for it [ns]: all of them once the block
         has ended; inside it, waiting (up to 5 s) until the probe has passed ``until_ns``."""
-        if hasattr(self, "_samples"):
+        if self._samples is not None:
             return self._samples
         deadline = time.monotonic() + 5.0
         while True:

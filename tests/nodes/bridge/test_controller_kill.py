@@ -46,7 +46,9 @@ def hil_serial_stack(folder: Path, link: Path) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.timing  # a bound of 140 ms from the kill to neutral at the device
-def test_killing_the_controller_zeroes_thrust_at_the_device(tmp_path: Path) -> None:
+def test_killing_the_controller_zeroes_thrust_at_the_device(
+    tmp_path: Path, host_probe: WakeupProbe
+) -> None:
     device = Device(tmp_path)
     path = hil_serial_stack(tmp_path, device.link)
     up = subprocess.Popen([*hil_argv(), "up", str(path), "--no-record"], cwd=tmp_path,
@@ -61,12 +63,11 @@ def test_killing_the_controller_zeroes_thrust_at_the_device(tmp_path: Path) -> N
             moving = device.wait_event("setpoint", moving["t_ns"] + 1, timeout=20.0)
         pid = node_pid(up.pid, "controller")
         assert pid is not None, "no controller process under hil up"
-        with WakeupProbe() as probe:
-            time.sleep(1.0)
-            killed = time.time_ns()
-            os.kill(pid, signal.SIGKILL)
-            zero = device.wait_event("setpoint", killed, timeout=5.0, values=NEUTRAL)
-            stolen = probe.stolen(killed, zero["t_ns"])
+        time.sleep(1.0)
+        killed = time.time_ns()
+        os.kill(pid, signal.SIGKILL)
+        zero = device.wait_event("setpoint", killed, timeout=5.0, values=NEUTRAL)
+        stolen = host_probe.stolen(killed, zero["t_ns"])
         latency = (zero["t_ns"] - killed) / 1e9
         print(f"controller SIGKILL -> zero thrust at the device: {latency * 1e3:.1f} ms "
               f"(watchdog {WATCHDOG * 1e3:.0f} ms + period {PERIOD * 1e3:.0f} ms; "

@@ -6,7 +6,6 @@ import time
 
 import pytest
 from bridge_kit import Device, Driver, bridge_stack
-from wakeup_probe import WakeupProbe
 
 from nodes.bridge.thrustmap import ThrustMap
 
@@ -54,7 +53,7 @@ def test_thrust_commands_arrive_with_mapped_setpoints(device, setpoint):
 
 
 @pytest.mark.timing
-def test_estop_zeroes_within_one_period(device):
+def test_estop_zeroes_within_one_period(device, host_probe):
     driver = armed_driver(device, [400.0, 400.0])
     pressed: list[int] = []
     at = driver.k + 20
@@ -65,8 +64,7 @@ def test_estop_zeroes_within_one_period(device):
             time.sleep(0.007)  # between two steps, as a press would be
             pressed.append(d.message("safety/estop", {"engaged": True, "source": "test"}))
 
-    with WakeupProbe() as probe:
-        driver.run(1.0, press)
+    driver.run(1.0, press)
     # step ``at`` ran before the press was stamped; the next one saw it, whatever the host did
     assert driver.outputs[at + 1]["bridge/status"]["state"] == "estop"
     zero = next(
@@ -74,7 +72,7 @@ def test_estop_zeroes_within_one_period(device):
     )
     latency = (zero["t_ns"] - pressed[0]) / 1e9
     late = driver.lateness[at + 1]  # the step after the press, late by this loop, not the node
-    stolen = probe.stolen(pressed[0], zero["t_ns"])
+    stolen = host_probe.stolen(pressed[0], zero["t_ns"])
     print(f"e-stop to zero setpoint at the device: {latency * 1e3:.1f} ms (period 20 ms, "
           f"the step after the press started {late * 1e3:.1f} ms late, "
           f"the host kept a process waiting {stolen * 1e3:.1f} ms meanwhile)")  # fmt: skip
