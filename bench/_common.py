@@ -316,6 +316,8 @@ def _label(pid: int) -> str:
     words = " ".join(a.decode(errors="replace") for a in argv if a).split()
     if "runtime.forkserver" in words:
         return "fork server"
+    if any(word.endswith("wakeup_probe.py") for word in words):
+        return "host probe"
     for i, word in enumerate(words):
         if word == "node" and i + 1 < len(words):
             if words[i + 1] == "--process" and i + 2 < len(words):

@@ -9,9 +9,11 @@ set (VmRSS), open file descriptors and threads, from /proc; and the recorder's q
 waiting for its writer, which it reports on its acknowledgement key every 5 s). After the run,
 from the MCAP file: seq gaps over every topic, the nodes' period jitter per ``--window`` (the
 median over the window's 1 s ``stats/<node>`` p99 figures, worst node) beside what else the
-machine did in the window (CPU stolen by the hypervisor, CPU of processes outside the run), and
-the file's size per hour. Targets: RSS growth under 5 % after the first minute, zero seq gaps,
-the jitter of the last window within 20 % of the first's.
+machine did in the window (CPU stolen by the hypervisor, CPU of processes outside the run, and
+the host's own floor: the same figure of a process beside the run that waits for 50 Hz
+deadlines as the nodes do, ``tests/wakeup_probe.py``), and the file's size per hour. Targets:
+RSS growth under 5 % after the first minute, zero seq gaps, the jitter of the last window
+within 20 % of the first's.
 
 The mission's ``timeout`` is set past ``--duration`` so that the run lasts the whole duration.
 ``--profile DIR`` runs every child under cProfile (``DIR/<process>.prof``).
@@ -19,6 +21,7 @@ The mission's ``timeout`` is set past ``--duration`` so that the run lasts the w
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import tempfile
@@ -29,20 +32,36 @@ from typing import Any
 
 from _common import (
     CLK_TCK,
+    ROOT,
     _label,
     _proc_stat,
     emit,
+    fmt,
     free_port,
     load_text,
     median,
     parser,
+    pct,
     process_tree,
     say,
     table,
     timed_orchestrator,
 )
 
+
+def _wakeup_probe() -> type:
+    """The host probe the timing tests run beside (tests/wakeup_probe.py), loaded by its path:
+    tests/ on sys.path would shadow the project's packages with the tests' folders."""
+    path = ROOT / "tests" / "wakeup_probe.py"
+    spec = importlib.util.spec_from_file_location("wakeup_probe", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.WakeupProbe
+
+
 CONFIG = "waypoints_current"
+PROBE_PERIOD_S = 0.02
+"""The host probe's period [s]: the plant's and the navigation's 50 Hz."""
 WARM_S = 60.0
 """RSS growth is measured from this long after the start [s]: imports, buffers and caches
 settle in the first minute."""
@@ -184,11 +203,13 @@ class Sampler:
         self._thread.join(5)
 
     def processes(self) -> list[dict[str, Any]]:
-        """A row per process of the run (not the helpers a profiled run starts)."""
+        """A row per process of the run (not the helpers a profiled run starts, nor the host
+        probe)."""
         rows = [
             s.row()
             for s in self.series.values()
             if not (s.name.startswith(("-m cProfile", "python")) and "hil" not in s.name)
+            and s.name != "host probe"
         ]
         return sorted(rows, key=lambda r: r["process"])
 
@@ -223,8 +244,24 @@ def from_file(path: Path, window_s: float) -> dict[str, Any]:
         "seq_gaps": gaps,
         "windows": full or windows,
         "bytes": path.stat().st_size,
+        "epoch_ns": epoch,
         "complete": figures["run"]["summary"] and not figures["run"]["truncated"],
     }
+
+
+def floor_per_window(samples: list[tuple[int, int]], epoch_ns: int, window_s: float) -> dict:
+    """The host probe's figure per window, as the nodes' is taken: each second's p99 lateness
+    [ms], their median over the window (window index -> ms)."""
+    seconds: dict[int, list[float]] = {}
+    for deadline, woken in samples:
+        seconds.setdefault((deadline - epoch_ns) // 1_000_000_000, []).append(
+            (woken - deadline) / 1e6
+        )
+    per_window: dict[int, list[float]] = {}
+    for second, late in seconds.items():
+        if second >= 0 and len(late) > 0.9 / PROBE_PERIOD_S:  # whole seconds of the run only
+            per_window.setdefault(int(second // window_s), []).append(pct(late, 99))
+    return {k: median(v) for k, v in per_window.items()}
 
 
 def measure(
@@ -261,15 +298,22 @@ def measure(
     say(
         f"soak: {CONFIG} in real time for {duration:g} s, recorded to {record} (load {load_before})"
     )
-    run = timed_orchestrator(CONFIG, overrides, clock="realtime", duration=duration,
-                             record=record, before_loop=before_loop,
-                             after_loop=after_loop, profile_dir=profile)  # fmt: skip
+    from runtime.cli import find_config
+    from runtime.config import load
+
+    clock = load(find_config(CONFIG), overrides).config["clock"]
+    with _wakeup_probe()(PROBE_PERIOD_S, clock["spin"], clock["priority"]) as probe:
+        run = timed_orchestrator(CONFIG, overrides, clock="realtime", duration=duration,
+                                 record=record, before_loop=before_loop,
+                                 after_loop=after_loop, profile_dir=profile)  # fmt: skip
     sampler.stop()
     recorded = from_file(record, window)
+    floor = floor_per_window(probe.samples(), recorded["epoch_ns"], window)
     rows = sampler.processes()
     windows = recorded["windows"]
     for w in windows:
         w.update(sampler.host_load(w["from_s"], w["from_s"] + window))
+        w["floor_p99_ms"] = floor.get(w["window"])
     drift = windows[-1]["jitter_p99_ms"] / windows[0]["jitter_p99_ms"] - 1 if windows else None
     hours = max(1e-9, (recorded["duration_s"] or duration) / 3600)
     return {
@@ -320,14 +364,18 @@ def render(result: dict[str, Any]) -> str:
     ], 2)  # fmt: skip
     wins = table(result["windows"], [
         ("from_s", "window from [s]"), ("jitter_p99_ms", "jitter p99 [ms]"), ("node", "worst node"),
-        ("steal_cores", "stolen [cores]"), ("other_cores", "others [cores]"),
+        ("floor_p99_ms", "host floor [ms]"), ("steal_cores", "stolen [cores]"),
+        ("other_cores", "others [cores]"),
     ], 3)  # fmt: skip
     drift = result["jitter_drift"]
     targets = ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in result["targets"].items())
+    ends = result["windows"][:: max(1, len(result["windows"]) - 1)]
+    floors = " -> ".join(fmt(w.get("floor_p99_ms"), 3) for w in ends)
     return (
         f"{head}\n{procs}\n\njitter per {result['window_s']:g} s window (median of the 1 s "
-        f"p99, worst node):\n{wins}\nlast window against the first: "
-        f"{'-' if drift is None else f'{100 * drift:+.1f} %'}\ntargets: {targets}"
+        f"p99, worst node; the host floor the same figure of the host probe):\n{wins}\n"
+        f"last window against the first: {'-' if drift is None else f'{100 * drift:+.1f} %'} "
+        f"(the host floor {floors} ms)\ntargets: {targets}"
     )
 
 

@@ -1,11 +1,12 @@
 """The host's own wake-up lateness, measured in a process of its own beside a timed run.
 
 ``WakeupProbe`` starts this file as a process that waits for deadlines ``PERIOD_S`` apart the
-way a real-time node does (``wait_until``, with ``SPIN_S`` of watching the clock before each)
-until its standard input closes, and appends each deadline and the wall time it woke at to
+way a real-time node does (``wait_until``, with ``SPIN_S`` of watching the clock before each,
+under ``SCHED_FIFO`` at ``PRIORITY`` when it is above 0, as ``clock.priority``) until its
+standard input closes, and appends each deadline and the wall time it woke at to
 ``OUT`` (two little-endian int64 [ns], written out at least every 50 ms). A process of its own,
 so that what it measures is the host's (the scheduler, the hypervisor), not the GIL of the test
-that reads it. Usage: python wakeup_probe.py PERIOD_S SPIN_S OUT
+that reads it. Usage: python wakeup_probe.py PERIOD_S SPIN_S OUT [PRIORITY]
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import threading
 import time
 from pathlib import Path
 
-from runtime.executors.realtime import wait_until
+from runtime.executors.realtime import raise_priority, wait_until
 from runtime.node import NS
 
 FLUSH_NS = 50_000_000
@@ -33,15 +34,17 @@ class WakeupProbe:
     a host that runs them when they wake; on one that does not, the bound may grow by what the
     host took from this process in the same moments (``stolen``), never by more."""
 
-    def __init__(self, period_s: float = 0.002, spin_s: float = 0.0) -> None:
+    def __init__(self, period_s: float = 0.002, spin_s: float = 0.0, priority: int = 0) -> None:
         self.period_s = period_s
         self.spin_s = spin_s
+        self.priority = priority
         self._samples: list[tuple[int, int]] | None = None
         """All of the samples, once the block has ended."""
 
     def __enter__(self) -> WakeupProbe:
         self._out = tempfile.NamedTemporaryFile(prefix="wakeup-", suffix=".bin")
-        argv = [sys.executable, __file__, str(self.period_s), str(self.spin_s), self._out.name]
+        argv = [sys.executable, __file__, str(self.period_s), str(self.spin_s), self._out.name,
+                str(self.priority)]  # fmt: skip
         self._popen = subprocess.Popen(
             argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
         )
@@ -89,6 +92,7 @@ class WakeupProbe:
 
 def main() -> None:
     period_s, spin_s, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+    raise_priority("wakeup probe", int(sys.argv[4]) if len(sys.argv) > 4 else 0)
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
     with open(out, "ab") as samples:
