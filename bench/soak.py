@@ -264,6 +264,28 @@ def floor_per_window(samples: list[tuple[int, int]], epoch_ns: int, window_s: fl
     return {k: median(v) for k, v in per_window.items()}
 
 
+def rank_correlation(x: list[float], y: list[float]) -> float | None:
+    """Spearman's rank correlation of ``x`` and ``y`` (None for fewer than three pairs or a
+    missing value): 1 when one rises wherever the other does."""
+    import numpy as np
+
+    if len(x) < 3 or any(v is None for v in (*x, *y)):
+        return None
+    rx, ry = (np.argsort(np.argsort(np.asarray(v, dtype=float))) for v in (x, y))
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def follows(windows: list[dict[str, Any]]) -> dict[str, float | None]:
+    """What the windows' jitter follows: the host's floor in the same windows, or the run's
+    age (the window's index). A run that degrades as it ages rises with the second whatever
+    the host does; on a shared host it rises and falls with the floor."""
+    jitter = [w["jitter_p99_ms"] for w in windows]
+    return {
+        "host_floor": rank_correlation(jitter, [w.get("floor_p99_ms") for w in windows]),
+        "age": rank_correlation(jitter, [float(w["window"]) for w in windows]),
+    }
+
+
 def measure(
     duration: float, window: float, period: float, profile: Path | None, priority: int | None
 ) -> dict:
@@ -337,6 +359,7 @@ def measure(
         "windows": windows,
         "window_s": window,
         "jitter_drift": drift,
+        "jitter_follows": follows(windows),
         "targets": {
             "rss_growth<5% after the first minute": all(r["rss_growth_pct"] < 5 for r in rows),
             "zero seq gaps": not recorded["seq_gaps"],
@@ -375,7 +398,9 @@ def render(result: dict[str, Any]) -> str:
         f"{head}\n{procs}\n\njitter per {result['window_s']:g} s window (median of the 1 s "
         f"p99, worst node; the host floor the same figure of the host probe):\n{wins}\n"
         f"last window against the first: {'-' if drift is None else f'{100 * drift:+.1f} %'} "
-        f"(the host floor {floors} ms)\ntargets: {targets}"
+        f"(the host floor {floors} ms)\nthe windows' jitter against the host floor: rank "
+        f"correlation {fmt(result['jitter_follows']['host_floor'])}; against the run's age: "
+        f"{fmt(result['jitter_follows']['age'])}\ntargets: {targets}"
     )
 
 
