@@ -41,7 +41,6 @@ from _common import (
     load_text,
     median,
     parser,
-    pct,
     process_tree,
     say,
     table,
@@ -249,18 +248,12 @@ def from_file(path: Path, window_s: float) -> dict[str, Any]:
     }
 
 
-def floor_per_window(samples: list[tuple[int, int]], epoch_ns: int, window_s: float) -> dict:
-    """The host probe's figure per window, as the nodes' is taken: each second's p99 lateness
-    [ms], their median over the window (window index -> ms)."""
-    seconds: dict[int, list[float]] = {}
-    for deadline, woken in samples:
-        seconds.setdefault((deadline - epoch_ns) // 1_000_000_000, []).append(
-            (woken - deadline) / 1e6
-        )
+def floor_per_window(seconds: dict[int, float], window_s: float) -> dict[int, float]:
+    """The host probe's figure per window, as the nodes' is taken: the median of its seconds'
+    p99 lateness (``WakeupProbe.p99_per_second`` [s]) over the window (window index -> ms)."""
     per_window: dict[int, list[float]] = {}
-    for second, late in seconds.items():
-        if second >= 0 and len(late) > 0.9 / PROBE_PERIOD_S:  # whole seconds of the run only
-            per_window.setdefault(int(second // window_s), []).append(pct(late, 99))
+    for second, p99 in seconds.items():
+        per_window.setdefault(int(second // window_s), []).append(1e3 * p99)
     return {k: median(v) for k, v in per_window.items()}
 
 
@@ -330,7 +323,7 @@ def measure(
                                  after_loop=after_loop, profile_dir=profile)  # fmt: skip
     sampler.stop()
     recorded = from_file(record, window)
-    floor = floor_per_window(probe.samples(), recorded["epoch_ns"], window)
+    floor = floor_per_window(probe.p99_per_second(recorded["epoch_ns"]), window)
     rows = sampler.processes()
     windows = recorded["windows"]
     for w in windows:

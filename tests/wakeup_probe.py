@@ -19,9 +19,6 @@ import threading
 import time
 from pathlib import Path
 
-from runtime.executors.realtime import raise_priority, wait_until
-from runtime.node import NS
-
 FLUSH_NS = 50_000_000
 """How often the probe's samples are written out at least [ns]."""
 
@@ -77,6 +74,27 @@ class WakeupProbe:
         """How late [s] the probe woke for each deadline, in order."""
         return [(woken - deadline) / 1e9 for deadline, woken in self.samples()]
 
+    def p99_per_second(self, start_ns: int | None = None) -> dict[int, float]:
+        """The p99 lateness [s] of each whole second from ``start_ns`` (the probe's start
+        without it) in which the probe was due to wake at least 90 % of its deadlines, by the
+        second's index: the figure a node's ``stats`` give per second, for the host."""
+        from runtime.binding import percentiles
+
+        samples = self.samples()
+        if start_ns is None and samples:
+            start_ns = samples[0][0] - round(self.period_s * 1e9)
+        seconds: dict[int, list[float]] = {}
+        for deadline, woken in samples:
+            seconds.setdefault((deadline - start_ns) // 1_000_000_000, []).append(
+                (woken - deadline) / 1e9
+            )
+        whole = 0.9 / self.period_s
+        return {
+            second: percentiles(late, (99,))[0]
+            for second, late in sorted(seconds.items())
+            if second >= 0 and len(late) >= whole
+        }
+
     def stolen(self, start_ns: int, end_ns: int) -> float:
         """The longest time [s] within ``start_ns``..``end_ns`` that the probe was due to run and
         did not: the part of its latest wake-up inside the interval."""
@@ -91,6 +109,10 @@ class WakeupProbe:
 
 
 def main() -> None:
+    # the probe process's imports, not the class's: conftest (every worker) imports the class
+    from runtime.executors.realtime import raise_priority, wait_until
+    from runtime.node import NS
+
     period_s, spin_s, out = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
     raise_priority("wakeup probe", int(sys.argv[4]) if len(sys.argv) > 4 else 0)
     stop = threading.Event()

@@ -19,7 +19,6 @@ import pytest
 from hil_testkit import DEMO, listen, read_mcap, run_hil
 from wakeup_probe import WakeupProbe
 
-from runtime.binding import percentiles
 from runtime.config import load
 
 # the machine to itself: beside two real-time stacks its loop's p99 reached 17-54 ms in some
@@ -38,13 +37,6 @@ SPIN_S = load(DEMO).config["clock"]["spin"]
 """How long before a deadline the run's nodes stop sleeping and watch the clock [s]."""
 
 
-def floor_windows(probe: WakeupProbe) -> list[float]:
-    """The p99 lateness [s] of each second of the probe."""
-    late, per_window = probe.late_s(), round(1.0 / probe.period_s)
-    starts = range(0, len(late) - per_window + 1, per_window)
-    return [percentiles(late[start : start + per_window], (99,))[0] for start in starts]
-
-
 def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
     out = tmp_path / "rt.mcap"
     with WakeupProbe(1.0 / RATE_HZ, SPIN_S) as probe:
@@ -53,7 +45,7 @@ def test_a_50_hz_loop_holds_its_rate_for_20_s(tmp_path, port):
             "--set", "nodes.sink.stop_after=1000", "--record", str(out), *listen(port),
             cwd=tmp_path, timeout=DURATION_S + 60,
         )  # fmt: skip
-    floor = floor_windows(probe)
+    floor = list(probe.p99_per_second().values())
     assert done.returncode == 0, done.stdout + done.stderr
     assert f"duration {DURATION_S} s reached" in done.stdout
     rec = read_mcap(out)
